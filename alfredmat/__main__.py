@@ -1,0 +1,3 @@
+from alfredmat.cli import main
+
+main()
