@@ -1,0 +1,61 @@
+"""The perfect-perception observation model shared by preprocessing and closed-loop evaluation.
+
+An agent with ground-truth depth and segmentation sees every object whose pivot projects inside
+the 60° view within 5 m, unless the object is inside a closed receptacle; walls do not occlude
+(gen/layouts has no wall geometry). The voxel map V_t is what it has seen up to t, each object at
+the position where it was last seen or put.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from alfredmat.alfred.geometry import Camera, Pose, VoxelGrid
+from alfredmat.alfred.vocab import CLASS_INDEX
+
+
+def look_around(pose: Pose) -> list[Pose]:
+    """HLSM's start-of-episode spin: the initial pose and three more 90° left turns (4 views)."""
+    return [Pose(pose.x, pose.z, (pose.rotation - 90 * k) % 360, pose.horizon) for k in range(4)]
+
+
+def visible(camera: Camera, ids: list[str], positions: np.ndarray, hidden: set[str]) -> list[str]:
+    """The ids among `ids` (positions (N, 3)) that the camera sees."""
+    if not ids:
+        return []
+    mask = camera.in_view(positions)
+    return [oid for oid, m in zip(ids, mask) if m and oid not in hidden]
+
+
+@dataclass
+class ObservedMap:
+    """Objects seen so far, each with its class and last known position."""
+
+    grid: VoxelGrid
+    seen: dict[str, tuple[str, np.ndarray]] = field(default_factory=dict)
+
+    def observe(self, ids: list[str], types: list[str], positions: np.ndarray) -> None:
+        """Record objects as seen at the given positions."""
+        for oid, t, p in zip(ids, types, positions):
+            self.seen[oid] = (t, np.asarray(p, dtype=np.float64))
+
+    def move(self, oid: str, position: np.ndarray | None) -> None:
+        """The agent moved an object it knows about (None: it is in the hand)."""
+        if position is None:
+            self.seen.pop(oid, None)
+        elif oid in self.seen:
+            self.seen[oid] = (self.seen[oid][0], np.asarray(position, dtype=np.float64))
+
+    def voxels(self) -> tuple[np.ndarray, np.ndarray]:
+        """(flat voxel index int32, class index int16) pairs, sorted, one per seen object in the grid.
+        A voxel may repeat with different classes when objects share it."""
+        if not self.seen:
+            return np.zeros(0, np.int32), np.zeros(0, np.int16)
+        types = [t for t, _ in self.seen.values()]
+        flat = self.grid.flat(np.stack([p for _, p in self.seen.values()]))
+        cls = np.array([CLASS_INDEX.get(t, 0) for t in types], dtype=np.int64)
+        keep = (flat >= 0) & (cls > 0)
+        pairs = np.unique(np.stack([flat[keep], cls[keep]], axis=1), axis=0) if keep.any() else np.zeros((0, 2))
+        return pairs[:, 0].astype(np.int32), pairs[:, 1].astype(np.int16)

@@ -1,0 +1,155 @@
+"""The objects of an episode's scene, reconstructed from the trajectory and gen/layouts.
+
+Sources, in order of authority: the plan's objectIds (exact ids of everything the expert touched),
+openable.json (static receptacles), object_poses (every pickupable at set-up; its ids are rebuilt from
+the positions, which match the real ids within 1 cm), and the plan's coordinateReceptacleObjectId.
+Walls, floors and unlisted furniture are unknown: the scene holds what these files name.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from alfredmat.alfred.containment import infer_parent
+from alfredmat.alfred.layout import Layout
+from alfredmat.alfred.trajectory import ObjectRef, Trajectory, parse_object_id
+from alfredmat.alfred.vocab import OPENABLE, PICKUPABLE, RECEPTACLES
+
+_MATCH_M = 0.02  # object_poses positions match objectIds within 1 cm (measured); allow rounding
+
+
+@dataclass
+class SceneObject:
+    """One object instance; `position` is its pivot (x, y, z) in metres."""
+
+    object_id: str
+    object_type: str
+    position: np.ndarray
+    parent: str | None = None  # receptacle objectId it starts in/on
+
+    @property
+    def pickupable(self) -> bool:
+        """Whether THOR lets the agent pick it up."""
+        return self.object_type in PICKUPABLE
+
+    @property
+    def receptacle(self) -> bool:
+        """Whether things can be put in or on it."""
+        return self.object_type in RECEPTACLES
+
+
+@dataclass
+class Scene:
+    """All known objects of one episode, keyed by objectId, with their initial containment."""
+
+    layout: Layout
+    objects: dict[str, SceneObject] = field(default_factory=dict)
+    evidence: dict[str, str] = field(default_factory=dict)  # object → receptacle, from the plan
+
+    def add(self, ref: ObjectRef) -> SceneObject:
+        """Add an object by its parsed id (idempotent)."""
+        if ref.object_id not in self.objects:
+            self.objects[ref.object_id] = SceneObject(ref.object_id, ref.object_type, np.array(ref.position))
+        return self.objects[ref.object_id]
+
+    def of_type(self, object_type: str) -> list[SceneObject]:
+        """Instances of a class, in id order."""
+        return [o for o in self.objects.values() if o.object_type == object_type]
+
+    def receptacle_candidates(self) -> list[tuple[str, str, np.ndarray]]:
+        """(id, class, pivot) of every receptacle, for containment inference."""
+        return [(o.object_id, o.object_type, o.position) for o in self.objects.values() if o.receptacle]
+
+
+def format_object_id(object_type: str, position: tuple[float, float, float]) -> str:
+    """THOR's objectId for a class at a position: `Type|+x.xx|+y.yy|+z.zz`."""
+    return "|".join([object_type] + [f"{v:+06.2f}" for v in position])
+
+
+def build_scene(traj: Trajectory, layout: Layout, use_evidence: bool = True) -> Scene:
+    """Reconstruct the scene at set-up; `use_evidence=False` withholds the plan's containment hints
+    (to measure the inference against them)."""
+    scene = Scene(layout)
+    for oid in layout.openable:
+        scene.add(parse_object_id(oid))
+    for ref in _plan_refs(traj):
+        scene.add(ref)
+    _add_posed(scene, traj)
+    _add_evidence(scene, traj)
+    _assign_parents(scene, use_evidence)
+    return scene
+
+
+def _plan_refs(traj: Trajectory) -> list[ObjectRef]:
+    refs = []
+    for la in traj.low:
+        for oid in (la.object_id, la.receptacle_id):
+            if oid is None:
+                continue
+            ref = parse_object_id(oid)
+            if ref.object_type.endswith("Sliced") and ref.parent_type != ref.object_type:
+                continue  # sliced pieces appear only once their parent is sliced
+            refs.append(ref)
+    return refs
+
+
+def _add_posed(scene: Scene, traj: Trajectory) -> None:
+    known = [o for o in scene.objects.values() if o.pickupable]
+    for p in traj.object_poses:
+        pos = np.array(p.position)
+        if any(o.object_type == p.object_type and np.abs(o.position - pos).max() <= _MATCH_M for o in known):
+            continue
+        oid = format_object_id(p.object_type, p.position)
+        if oid not in scene.objects:
+            scene.objects[oid] = SceneObject(oid, p.object_type, pos)
+
+
+def _add_evidence(scene: Scene, traj: Trajectory) -> None:
+    """Record each picked object's source receptacle from coordinateReceptacleObjectId."""
+    for h in traj.high:
+        if h.action != "PickupObject":
+            continue
+        obj_id, coord = h.planner.get("objectId"), h.planner.get("coordinateReceptacleObjectId")
+        if not (isinstance(obj_id, str) and isinstance(coord, list) and len(coord) == 2) or obj_id in scene.evidence:
+            continue
+        rec = match_receptacle(scene, str(coord[0]), coord[1])
+        if rec is not None:
+            scene.evidence[obj_id] = rec
+
+
+def match_receptacle(scene: Scene, cls: str, coords: list) -> str | None:
+    """The scene receptacle named by a planner coordinate ([x, x, z, z, y, y] in quarter metres)."""
+    try:
+        pos = np.array([coords[0], coords[4], coords[2]], dtype=np.float64) / 4.0
+    except (IndexError, TypeError, ValueError):
+        return None
+    same = scene.of_type(cls)
+    if not same:
+        return None
+    best = min(same, key=lambda o: float(np.linalg.norm(o.position - pos)))
+    return best.object_id if np.linalg.norm(best.position - pos) < 0.6 else None
+
+
+def _assign_parents(scene: Scene, use_evidence: bool) -> None:
+    candidates = scene.receptacle_candidates()
+    for o in scene.objects.values():
+        if not o.pickupable:
+            continue
+        if use_evidence and o.object_id in scene.evidence:
+            o.parent = scene.evidence[o.object_id]
+        else:
+            o.parent = infer_parent(o.object_type, o.position,
+                                    [c for c in candidates if c[0] != o.object_id])
+
+
+def hidden_ids(scene: Scene, open_ids: set[str], parents: dict[str, str | None] | None = None) -> set[str]:
+    """Objects inside a closed openable receptacle (hidden from view)."""
+    parents = parents if parents is not None else {k: o.parent for k, o in scene.objects.items()}
+    out = set()
+    for oid, parent in parents.items():
+        if parent and parent not in open_ids and scene.objects.get(parent) is not None \
+                and scene.objects[parent].object_type in OPENABLE:
+            out.add(oid)
+    return out

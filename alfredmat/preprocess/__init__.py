@@ -1,0 +1,1 @@
+"""Preprocessing: ALFRED expert demonstrations → Parquet shards (design.md contract)."""

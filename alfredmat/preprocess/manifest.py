@@ -1,0 +1,63 @@
+"""manifest.json: the typed, versioned description of one split's shards (one reader, one writer)."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+from alfredmat.alfred import geometry as g
+from alfredmat.alfred.vocab import ARGUMENT_CLASSES, SUBGOAL_TYPES
+from alfredmat.preprocess.schema import FORMAT_VERSION
+from alfredmat.util.io import atomic_write_text
+
+
+class ManifestError(ValueError):
+    """A manifest that cannot be used by this version of alfredmat."""
+
+
+def grid_constants() -> dict:
+    """The voxel-grid constants recorded with every shard set."""
+    return {"size_xz": g.GRID_XZ, "size_y": g.GRID_Y, "voxel_m": g.VOXEL_M, "half_extent_m": g.GRID_HALF_M,
+            "y0": 0.0, "flat_index": "(ix * 61 + iz) * 10 + iy"}
+
+
+@dataclass
+class Manifest:
+    """What a split directory holds and how it was made."""
+
+    split: str
+    source_root: str
+    has_plans: bool
+    format_version: str = FORMAT_VERSION
+    grid: dict = field(default_factory=grid_constants)
+    subgoal_types: list[str] = field(default_factory=lambda: list(SUBGOAL_TYPES))
+    argument_classes: list[str] = field(default_factory=lambda: list(ARGUMENT_CLASSES))
+    counts: dict[str, int] = field(default_factory=dict)
+    shards: dict[str, list[dict]] = field(default_factory=dict)
+    rejected: list[dict] = field(default_factory=list)
+    config: dict = field(default_factory=dict)
+    note: str = ""
+
+    def write(self, directory: Path) -> None:
+        """Write atomically (last, after every shard)."""
+        atomic_write_text(Path(directory) / "manifest.json", json.dumps(asdict(self), indent=1) + "\n")
+
+    @classmethod
+    def read(cls, directory: Path) -> "Manifest":
+        """Read and check the version: another major version fails, unknown keys warn."""
+        path = Path(directory) / "manifest.json"
+        try:
+            raw = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise ManifestError(f"{path}: cannot read manifest ({e})") from None
+        version = str(raw.get("format_version", "0"))
+        if version.split(".")[0] != FORMAT_VERSION.split(".")[0]:
+            raise ManifestError(f"{path}: shard format {version}, this alfredmat reads {FORMAT_VERSION}; "
+                                "re-run `alfredmat preprocess`")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(raw) - known)
+        if unknown:
+            warnings.warn(f"{path}: ignoring unknown manifest keys {unknown}", stacklevel=2)
+        return cls(**{k: v for k, v in raw.items() if k in known})
