@@ -101,6 +101,23 @@ def synth(
     typer.echo(f"{out}: {counts} trajectories ({summary['seconds']:.1f} s)")
 
 
+@app.command(epilog="Example: alfredmat report runs/grid/*/ --out report --format md,csv,tex")
+def report(
+    run_dirs: list[str] = typer.Argument(..., help="Run directories (each with config.toml and eval/<split>/)."),
+    out: str = typer.Option("report", help="Output directory."),
+    format: str = typer.Option("md,csv,tex", help="Comma-separated formats: md, csv, tex."),
+) -> None:
+    """The paper's tables (Table 3 and 4 analogs, SR per task type) and the SR-vs-alpha plot."""
+    from alfredmat.report import ReportError, write_report
+
+    try:
+        files = write_report(run_dirs, out, split_list(format))
+    except ReportError as e:
+        fail(str(e))
+    for f in files:
+        typer.echo(str(f))
+
+
 def main() -> None:
     """Entry point for `python -m alfredmat`."""
     app()

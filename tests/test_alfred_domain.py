@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from alfredmat.alfred import geometry as g
 from alfredmat.alfred.layout import load_layout
-from alfredmat.alfred.masks import MaskError, decode_rle, encode_rle, lift_mask
+from alfredmat.alfred.masks import MaskError, decode_rle, encode_rle, lift_mask, rle_pixels
 from alfredmat.alfred.plan import goto_checks
 from alfredmat.alfred.splits import AlfredRoot, group_by_task
 from alfredmat.alfred.trajectory import TrajectoryError, parse_object_id, read_trajectory
@@ -167,7 +167,11 @@ def test_rle_round_trip(pixels):
     mask = np.zeros((300, 300), bool)
     for r, c in pixels:
         mask[r, c] = True
-    assert (decode_rle(encode_rle(mask)) == mask).all()
+    runs = encode_rle(mask)
+    assert (decode_rle(runs) == mask).all()
+    rows, cols = rle_pixels(runs)
+    ref_rows, ref_cols = np.nonzero(mask)
+    assert (rows == ref_rows).all() and (cols == ref_cols).all()
 
 
 def test_lift_mask_at_depth():
@@ -175,7 +179,7 @@ def test_lift_mask_at_depth():
     cam = g.Camera(g.Pose(0.0, 0.0, 0, 0), 1.5)
     mask = np.zeros((300, 300), bool)
     mask[145:155, 145:155] = True
-    vox = lift_mask(mask, cam, 2.0, grid)
+    vox = lift_mask(encode_rle(mask), cam, 2.0, grid)
     centre = grid.flat(np.array([[0.0, 1.5, 2.0]]))[0]
     assert centre in vox and len(vox) <= 4
 

@@ -39,6 +39,19 @@ def decode_rle(runs: list) -> np.ndarray:
     return (np.cumsum(edges[:-1]) > 0).reshape(IMAGE_SIZE, IMAGE_SIZE)
 
 
+def rle_pixels(runs: list) -> tuple[np.ndarray, np.ndarray]:
+    """Runs → (rows, cols) of the 1-pixels, without materialising the image."""
+    arr = check_rle(runs)
+    lengths = arr[:, 1]
+    total = int(lengths.sum())
+    if total == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    run_of = np.repeat(np.arange(len(arr)), lengths)
+    offset = np.arange(total) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+    flat = arr[run_of, 0] + offset
+    return flat // IMAGE_SIZE, flat % IMAGE_SIZE
+
+
 def encode_rle(mask: np.ndarray) -> list[list[int]]:
     """A boolean image → ALFRED runs over its 1-pixels (the inverse of `decode_rle`)."""
     flat = np.asarray(mask, dtype=bool).reshape(-1).astype(np.int8)
@@ -48,14 +61,14 @@ def encode_rle(mask: np.ndarray) -> list[list[int]]:
     return [[int(s), int(e - s)] for s, e in zip(starts, ends)]
 
 
-def lift_mask(mask: np.ndarray, camera: Camera, depth: float, grid: VoxelGrid) -> np.ndarray:
-    """The voxels (sorted flat indices) that a 2-D mask covers at a given view-axis depth.
+def lift_mask(runs: list, camera: Camera, depth: float, grid: VoxelGrid) -> np.ndarray:
+    """The voxels (sorted flat indices) that an RLE mask covers at a given view-axis depth.
 
     Every mask pixel is cast to the plane at `depth` (the target's depth), which is the 3-D mask an
     agent with ground-truth depth would build for a thin object; pixels are visited on a 2-px
     lattice plus the mask's own pixels when it is small, which bounds the cost on large masks.
     """
-    rows, cols = np.nonzero(mask)
+    rows, cols = rle_pixels(runs)
     if rows.size == 0:
         return np.zeros(0, dtype=np.int32)
     if rows.size > 400:

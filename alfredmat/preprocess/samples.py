@@ -15,7 +15,7 @@ import numpy as np
 
 from alfredmat.alfred.geometry import Camera, Pose, dead_reckon
 from alfredmat.alfred.layout import Layout
-from alfredmat.alfred.masks import decode_rle, lift_mask
+from alfredmat.alfred.masks import lift_mask, rle_pixels
 from alfredmat.alfred.observe import ObservedMap, look_around, visible
 from alfredmat.alfred.scene import Scene, build_scene, hidden_ids
 from alfredmat.alfred.trajectory import LowAction, Trajectory, parse_object_id
@@ -34,6 +34,7 @@ class _Tracker:
     types: dict[str, str] = field(default_factory=dict)
     opened: set[str] = field(default_factory=set)
     held: str | None = None
+    _cache: tuple[list[str], np.ndarray, set[str]] | None = None
 
     @classmethod
     def start(cls, scene: Scene, height: float) -> "_Tracker":
@@ -43,9 +44,11 @@ class _Tracker:
         return t
 
     def look(self, pose: Pose) -> None:
-        ids = [k for k in self.positions if k != self.held]
-        pos = np.stack([self.positions[k] for k in ids]) if ids else np.zeros((0, 3))
-        hid = hidden_ids(self.scene, self.opened, self.parents)
+        if self._cache is None:  # positions only change when the expert interacts
+            ids = [k for k in self.positions if k != self.held]
+            pos = np.stack([self.positions[k] for k in ids]) if ids else np.zeros((0, 3))
+            self._cache = (ids, pos, hidden_ids(self.scene, self.opened, self.parents))
+        ids, pos, hid = self._cache
         vis = set(visible(Camera(pose, self.height), ids, pos, hid))
         vids = [k for k in ids if k in vis]
         self.seen.observe(vids, [self.types[k] for k in vids], [self.positions[k] for k in vids])
@@ -56,9 +59,11 @@ class _Tracker:
             ref = parse_object_id(object_id)
             self.positions[object_id] = np.array(ref.position)
             self.parents[object_id], self.types[object_id] = None, ref.object_type
+            self._cache = None
 
     def apply(self, la: LowAction, camera: Camera, future_ids: list[str]) -> None:
         """The interaction's effect on positions, containment, openness and the hand."""
+        self._cache = None
         if la.action == "PickupObject":
             self.held = la.object_id
             self.parents[la.object_id] = None
@@ -89,8 +94,7 @@ class _Tracker:
 
 def _put_spot(la: LowAction, camera: Camera, receptacle_pos: np.ndarray) -> np.ndarray:
     """Where a put object lands: the mask's median pixel cast to the receptacle's depth."""
-    mask = decode_rle(la.mask or [])
-    rows, cols = np.nonzero(mask)
+    rows, cols = rle_pixels(la.mask or [])
     depth = float(camera.to_camera(receptacle_pos[None])[0, 2])
     if rows.size == 0 or depth <= 0:
         return receptacle_pos.copy()
@@ -132,7 +136,7 @@ def subgoal_rows(traj: Trajectory, layout: Layout) -> list[dict]:
         tracker.ensure(la.target_id)
         camera = Camera(poses[i], traj.camera_height)
         target = tracker.positions[la.target_id]
-        mask = lift_mask(decode_rle(la.mask or []), camera, _target_depth(camera, target), layout.grid)
+        mask = lift_mask(la.mask or [], camera, _target_depth(camera, target), layout.grid)
         rows.append(_row(traj, len(rows), la.action, la.target_id, i, poses[i], mask, state))
         tracker.apply(la, camera, all_ids)
         tracker.look(poses[i + 1])

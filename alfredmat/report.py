@@ -1,0 +1,406 @@
+"""`alfredmat report`: the paper's tables and plots, as a pure function of run directories.
+
+    alfredmat report runs/grid/* --out report --format md,csv,tex
+
+Reads each run's `config.toml` (method settings) and `eval/<split>/results.json` (per-episode
+outcomes, ALFRED's layout); groups runs that differ only by seed; writes the Table 3 analog
+(mean ± std over seeds, a 95% bootstrap interval over episodes, the best per column marked, and a
+paired bootstrap of the SR difference against the HLSM baseline on the same episodes), the Fig. 4
+analog (SR against α, PNG), the Table 4 analog (ground-truth counts and F1 per subgoal type) and SR
+per task type.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from alfredmat.alfred.vocab import INTERACTIONS, TASK_TYPES
+
+SPLITS = ("valid_unseen", "valid_seen")
+BOOTSTRAP = 2000
+FORMATS = ("md", "csv", "tex")
+
+
+class ReportError(ValueError):
+    """A run directory that cannot be reported."""
+
+
+@dataclass(frozen=True)
+class Condition:
+    """What distinguishes a table row: the perturbation set, the optimiser and α."""
+
+    perturb: str
+    optimizer: str
+    alpha: int
+
+    @property
+    def label(self) -> str:
+        """Row label in the paper's vocabulary."""
+        if self.perturb == "none":
+            return "HLSM (no perturbation)"
+        opt = {"mat": "MAT", "villa": "VILLA update", "reference": "MAT (reference code)"}.get(self.optimizer,
+                                                                                              self.optimizer)
+        return f"{opt} δ={{{self.perturb}}} α={self.alpha}"
+
+
+@dataclass
+class SplitOutcome:
+    """Per-episode outcomes of one run on one split, keyed by (trial, repeat_idx)."""
+
+    success: dict[tuple[str, int], float]
+    completed: dict[tuple[str, int], float]
+    total: dict[tuple[str, int], float]
+    task_type: dict[tuple[str, int], str]
+    f1: dict[str, float] = field(default_factory=dict)
+    f1_support: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass
+class Run:
+    """One run directory's condition, seed and outcomes."""
+
+    path: str
+    condition: Condition
+    seed: int
+    splits: dict[str, SplitOutcome]
+
+
+# --- reading -------------------------------------------------------------------------------------
+def _find(d: dict, key: str, default=None):
+    """A key anywhere in a nested config (the config is nested by concern)."""
+    if key in d:
+        return d[key]
+    for v in d.values():
+        if isinstance(v, dict):
+            got = _find(v, key, None)
+            if got is not None:
+                return got
+    return default
+
+
+def _norm_perturb(value) -> str:
+    if isinstance(value, (list, tuple)):
+        value = ",".join(value)
+    letters = set(str(value).replace(",", "").replace(" ", "")) if value != "none" else set()
+    ordered = [c for c in "lgs" if c in letters]
+    return ",".join(ordered) if ordered else "none"
+
+
+def read_run(run_dir: str | Path) -> Run:
+    """Read one run directory; raises ReportError naming the file and the reason."""
+    run_dir = Path(run_dir)
+    cfg_path = run_dir / "config.toml"
+    try:
+        cfg = tomllib.loads(cfg_path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise ReportError(f"{cfg_path}: cannot read ({e})") from None
+    perturb = _norm_perturb(_find(cfg, "perturb", "none"))
+    cond = Condition(perturb, str(_find(cfg, "adv_optimizer", "mat")) if perturb != "none" else "-",
+                     int(_find(cfg, "alpha", 0)) if perturb != "none" else 0)
+    splits = {}
+    for split in SPLITS:
+        res = run_dir / "eval" / split / "results.json"
+        if res.exists():
+            splits[split] = _read_results(res)
+    if not splits:
+        raise ReportError(f"{run_dir}: no eval/<split>/results.json")
+    return Run(str(run_dir), cond, int(_find(cfg, "seed", 0)), splits)
+
+
+def _read_results(path: Path) -> SplitOutcome:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise ReportError(f"{path}: cannot read ({e})") from None
+    out = SplitOutcome({}, {}, {}, {})
+    for name, ok in (("successes", 1.0), ("failures", 0.0)):
+        for ep in data.get(name, []):
+            key = (str(ep["trial"]), int(ep["repeat_idx"]))
+            out.success[key] = ok
+            out.completed[key] = float(ep["completed_goal_conditions"])
+            out.total[key] = float(ep["total_goal_conditions"])
+            out.task_type[key] = str(ep.get("type", ""))
+    f1 = data.get("per_subgoal_f1") or {}
+    out.f1 = {k: float(v["f1"] if isinstance(v, dict) else v) for k, v in f1.items()}
+    out.f1_support = {k: int(v.get("support", 0)) for k, v in f1.items() if isinstance(v, dict)}
+    return out
+
+
+# --- statistics ----------------------------------------------------------------------------------
+def _episode_matrix(runs: list[Run], split: str, keys: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(seeds × episodes) success, completed and total arrays on a common episode list."""
+    s = np.array([[r.splits[split].success[k] for k in keys] for r in runs])
+    c = np.array([[r.splits[split].completed[k] for k in keys] for r in runs])
+    t = np.array([[r.splits[split].total[k] for k in keys] for r in runs])
+    return s, c, t
+
+
+def _boot_indices(n: int, seed: int = 0) -> np.ndarray:
+    return np.random.default_rng(seed).integers(0, n, size=(BOOTSTRAP, n))
+
+
+@dataclass
+class Cell:
+    """One metric of one row: mean and std over seeds, bootstrap interval over episodes."""
+
+    mean: float
+    std: float
+    lo: float
+    hi: float
+    n_seeds: int
+
+    def text(self) -> str:
+        """`mean ± std [lo, hi]` in percent."""
+        return f"{100 * self.mean:.1f} ± {100 * self.std:.1f} [{100 * self.lo:.1f}, {100 * self.hi:.1f}]"
+
+
+def _cells(runs: list[Run], split: str, keys: list, idx: np.ndarray) -> dict[str, Cell]:
+    s, c, t = _episode_matrix(runs, split, keys)
+    sr_seed, gc_seed = s.mean(1), c.sum(1) / np.maximum(t.sum(1), 1)
+    sr_boot = s[:, idx].mean(2).mean(0)
+    gc_boot = (c[:, idx].sum(2) / np.maximum(t[:, idx].sum(2), 1)).mean(0)
+    out = {}
+    for name, per_seed, boot in (("SR", sr_seed, sr_boot), ("GC", gc_seed, gc_boot)):
+        lo, hi = np.percentile(boot, [2.5, 97.5])
+        out[name] = Cell(float(per_seed.mean()), float(per_seed.std(ddof=1)) if len(per_seed) > 1 else 0.0,
+                         float(lo), float(hi), len(per_seed))
+    return out
+
+
+def _paired_delta(runs: list[Run], base: list[Run], split: str, keys: list, idx: np.ndarray) -> tuple[float, float, float, float]:
+    """SR(row) − SR(baseline) on the same episodes: Δ, 95% interval, two-sided bootstrap p."""
+    s = _episode_matrix(runs, split, keys)[0].mean(0)
+    b = _episode_matrix(base, split, keys)[0].mean(0)
+    d = s - b
+    boot = d[idx].mean(1)
+    lo, hi = np.percentile(boot, [2.5, 97.5])
+    p = min(1.0, 2 * min((boot <= 0).mean(), (boot >= 0).mean()))
+    return float(d.mean()), float(lo), float(hi), float(p)
+
+
+# --- the report ----------------------------------------------------------------------------------
+@dataclass
+class Row:
+    """One Table-3 row."""
+
+    condition: Condition
+    runs: list[Run]
+    cells: dict[str, dict[str, Cell]]  # split → metric → cell
+    delta: dict[str, tuple[float, float, float, float]]  # split → SR difference vs baseline
+    f1: dict[str, float]
+    f1_support: dict[str, int]
+    sr_by_type: dict[str, float]
+
+
+@dataclass
+class Report:
+    """Everything the renderers print."""
+
+    rows: list[Row]
+    episodes: dict[str, int]
+    best: dict[tuple[str, str], Condition]
+
+
+def _sort_key(c: Condition) -> tuple:
+    return (c.perturb != "none", c.perturb != "l,g,s", c.optimizer != "mat", -len(c.perturb), c.perturb, c.alpha)
+
+
+def build_report(run_dirs: list[str | Path]) -> Report:
+    """Read the runs and compute every table; a pure function of the directories' files."""
+    runs = [read_run(d) for d in run_dirs]
+    groups: dict[Condition, list[Run]] = {}
+    for r in sorted(runs, key=lambda r: (r.path, r.seed)):
+        groups.setdefault(r.condition, []).append(r)
+    splits = [s for s in SPLITS if all(s in r.splits for r in runs)]
+    keys = {s: sorted(set.intersection(*(set(r.splits[s].success) for r in runs))) for s in splits}
+    idx = {s: _boot_indices(len(keys[s])) for s in splits if keys[s]}
+    base = next((g for c, g in groups.items() if c.perturb == "none"), None)
+    rows = [_row(c, groups[c], base, splits, keys, idx) for c in sorted(groups, key=_sort_key)]
+    best = {}
+    for s in splits:
+        for m in ("SR", "GC"):
+            if rows and s in idx:
+                best[(s, m)] = max(rows, key=lambda r: r.cells[s][m].mean).condition
+    return Report(rows, {s: len(keys[s]) for s in splits}, best)
+
+
+def _row(cond: Condition, runs: list[Run], base: list[Run] | None, splits: list[str], keys: dict, idx: dict) -> Row:
+    cells, delta = {}, {}
+    for s in splits:
+        if s not in idx:
+            continue
+        cells[s] = _cells(runs, s, keys[s], idx[s])
+        if base is not None and base is not runs:
+            delta[s] = _paired_delta(runs, base, s, keys[s], idx[s])
+    f1_split = "valid_unseen" if "valid_unseen" in splits else (splits[0] if splits else None)
+    f1: dict[str, float] = {}
+    support: dict[str, int] = {}
+    sr_type: dict[str, float] = {}
+    if f1_split:
+        outs = [r.splits[f1_split] for r in runs]
+        for t in INTERACTIONS:
+            vals = [o.f1[t] for o in outs if t in o.f1]
+            if vals:
+                f1[t] = float(np.mean(vals))
+                support[t] = outs[0].f1_support.get(t, 0)
+        for tt in TASK_TYPES:
+            ks = [k for k in keys[f1_split] if outs[0].task_type.get(k) == tt]
+            if ks:
+                sr_type[tt] = float(np.mean([[o.success[k] for k in ks] for o in outs]))
+    return Row(cond, runs, cells, delta, f1, support, sr_type)
+
+
+# --- rendering -----------------------------------------------------------------------------------
+_SPLIT_NAMES = {"valid_unseen": "valid unseen", "valid_seen": "valid seen"}
+
+
+def _marks(c: Condition) -> tuple[str, str, str, str]:
+    mat = "✓" if c.perturb != "none" and c.optimizer in ("mat", "reference") else ""
+    return (mat,) + tuple("✓" if x in c.perturb.split(",") else "" for x in "lgs")  # type: ignore[return-value]
+
+
+def render_markdown(rep: Report) -> str:
+    """All tables as Markdown."""
+    splits = [s for s in SPLITS if s in rep.episodes]
+    out = io.StringIO()
+    out.write("## Table 3 analog: success rate (SR) and goal-condition rate (GC), %\n\n")
+    out.write("mean ± std over seeds [95% bootstrap interval over episodes]; **bold** = best mean in the column; "
+              "Δ SR = paired bootstrap difference to the baseline on the same episodes [95% interval] (p).\n\n")
+    head = ["method", "seeds", "MAT", "δ_l", "δ_g", "δ_s"]
+    for s in splits:
+        head += [f"{_SPLIT_NAMES[s]} SR", f"{_SPLIT_NAMES[s]} GC", f"{_SPLIT_NAMES[s]} Δ SR"]
+    out.write("| " + " | ".join(head) + " |\n|" + "---|" * len(head) + "\n")
+    for r in rep.rows:
+        cols = [r.condition.label, str(len(r.runs)), *_marks(r.condition)]
+        for s in splits:
+            for m in ("SR", "GC"):
+                txt = r.cells[s][m].text()
+                cols.append(f"**{txt}**" if rep.best.get((s, m)) == r.condition else txt)
+            d = r.delta.get(s)
+            cols.append(f"{100 * d[0]:+.1f} [{100 * d[1]:+.1f}, {100 * d[2]:+.1f}] (p={d[3]:.2f})" if d else "—")
+        out.write("| " + " | ".join(cols) + " |\n")
+    out.write("\nEpisodes: " + ", ".join(f"{_SPLIT_NAMES[s]} {n}" for s, n in rep.episodes.items()) + "\n")
+    out.write(_f1_markdown(rep))
+    out.write(_task_type_markdown(rep))
+    return out.getvalue()
+
+
+def _f1_markdown(rep: Report) -> str:
+    rows = [r for r in rep.rows if r.f1]
+    if not rows:
+        return ""
+    out = io.StringIO()
+    out.write("\n## Table 4 analog: teacher-forced subgoal-type F1 (valid unseen, mean over seeds)\n\n")
+    out.write("| method | " + " | ".join(INTERACTIONS) + " |\n|" + "---|" * (len(INTERACTIONS) + 1) + "\n")
+    out.write("| ground-truth count | " + " | ".join(str(rows[0].f1_support.get(t, "")) for t in INTERACTIONS) + " |\n")
+    for r in rows:
+        out.write(f"| {r.condition.label} | " + " | ".join(f"{r.f1[t]:.3f}" if t in r.f1 else "—"
+                                                          for t in INTERACTIONS) + " |\n")
+    return out.getvalue()
+
+
+def _task_type_markdown(rep: Report) -> str:
+    types = [t for t in TASK_TYPES if any(t in r.sr_by_type for r in rep.rows)]
+    if not types:
+        return ""
+    out = io.StringIO()
+    out.write("\n## SR per task type (valid unseen, %, mean over seeds)\n\n")
+    out.write("| method | " + " | ".join(types) + " |\n|" + "---|" * (len(types) + 1) + "\n")
+    for r in rep.rows:
+        out.write(f"| {r.condition.label} | " + " | ".join(
+            f"{100 * r.sr_by_type[t]:.1f}" if t in r.sr_by_type else "—" for t in types) + " |\n")
+    return out.getvalue()
+
+
+def render_csv(rep: Report) -> str:
+    """Table 3 in long form: one line per (row, split, metric)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["method", "perturb", "optimizer", "alpha", "seeds", "split", "metric", "mean", "std", "ci_lo",
+                "ci_hi", "delta_sr", "delta_lo", "delta_hi", "delta_p"])
+    for r in rep.rows:
+        c = r.condition
+        for s, metrics in r.cells.items():
+            for m, cell in metrics.items():
+                d = r.delta.get(s) if m == "SR" else None
+                delta = [f"{x:.6f}" for x in d] if d else ["", "", "", ""]
+                w.writerow([c.label, c.perturb, c.optimizer, c.alpha, cell.n_seeds, s, m, f"{cell.mean:.6f}",
+                            f"{cell.std:.6f}", f"{cell.lo:.6f}", f"{cell.hi:.6f}", *delta])
+    return buf.getvalue()
+
+
+def render_tex(rep: Report) -> str:
+    """Table 3 as a LaTeX tabular (booktabs)."""
+    splits = [s for s in SPLITS if s in rep.episodes]
+    lines = [r"\begin{tabular}{l" + "c" * 4 + "cc" * len(splits) + "}", r"\toprule",
+             "Method & MAT & $\\delta_l$ & $\\delta_g$ & $\\delta_s$ & "
+             + " & ".join(f"{_SPLIT_NAMES[s]} SR & {_SPLIT_NAMES[s]} GC" for s in splits) + r" \\", r"\midrule"]
+    for r in rep.rows:
+        cols = [r.condition.label.replace("δ", "$\\delta$").replace("α", "$\\alpha$"),
+                *(x.replace("✓", "\\checkmark") for x in _marks(r.condition))]
+        for s in splits:
+            for m in ("SR", "GC"):
+                cell = r.cells[s][m]
+                txt = f"{100 * cell.mean:.1f} $\\pm$ {100 * cell.std:.1f}"
+                cols.append(f"\\textbf{{{txt}}}" if rep.best.get((s, m)) == r.condition else txt)
+        lines.append(" & ".join(cols) + r" \\")
+    lines += [r"\bottomrule", r"\end{tabular}"]
+    return "\n".join(lines) + "\n"
+
+
+def plot_alpha(rep: Report, path: Path) -> bool:
+    """Fig. 4 analog: SR against α for MAT on δ={l,g,s}, with std error bars; False if no α sweep."""
+    rows = sorted((r for r in rep.rows if r.condition.perturb == "l,g,s" and r.condition.optimizer == "mat"),
+                  key=lambda r: r.condition.alpha)
+    if len(rows) < 2:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.5), dpi=120)
+    alphas = [r.condition.alpha for r in rows]
+    for split, marker in (("valid_unseen", "o"), ("valid_seen", "s")):
+        if split not in rep.episodes:
+            continue
+        mean = [100 * r.cells[split]["SR"].mean for r in rows]
+        std = [100 * r.cells[split]["SR"].std for r in rows]
+        ax.errorbar(alphas, mean, yerr=std, marker=marker, capsize=3, label=_SPLIT_NAMES[split])
+    ax.set_xlabel("α (adversarial steps)")
+    ax.set_ylabel("SR (%)")
+    ax.set_xticks(alphas)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title("SR against α (mean ± std over seeds)")
+    fig.tight_layout()
+    fig.savefig(path, metadata={"Software": None})
+    plt.close(fig)
+    return True
+
+
+def write_report(run_dirs: list[str | Path], out: str | Path, formats: tuple[str, ...] = FORMATS) -> list[Path]:
+    """Build and write the report; returns the files written."""
+    bad = [f for f in formats if f not in FORMATS]
+    if bad:
+        raise ReportError(f"unknown format {bad[0]!r} (choose from {', '.join(FORMATS)})")
+    rep = build_report(run_dirs)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    renderers = {"md": render_markdown, "csv": render_csv, "tex": render_tex}
+    for f in formats:
+        p = out / f"report.{f}"
+        p.write_text(renderers[f](rep))
+        written.append(p)
+    png = out / "alpha.png"
+    if plot_alpha(rep, png):
+        written.append(png)
+    return written

@@ -1,0 +1,96 @@
+"""`alfredmat report`: statistics on hand-made run directories, and purity (copies report the same)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from alfredmat.report import ReportError, build_report, read_run, render_markdown, write_report
+
+TYPES = ["pick_and_place_simple", "look_at_obj_in_light"]
+
+
+def make_run(root: Path, name: str, perturb: str, alpha: int, seed: int, successes: list[int],
+             optimizer: str = "mat") -> Path:
+    """A run directory with config.toml and valid_seen/valid_unseen results in ALFRED's layout."""
+    d = root / name
+    (d / "eval").mkdir(parents=True)
+    (d / "config.toml").write_text(
+        f'seed = {seed}\n[adversarial]\nperturb = "{perturb}"\nalpha = {alpha}\nadv_optimizer = "{optimizer}"\n')
+    for split in ("valid_seen", "valid_unseen"):
+        res = {"successes": [], "failures": [], "per_subgoal_f1": {"PickupObject": {"f1": 0.5 + 0.1 * seed,
+                                                                                    "support": 10}}}
+        for i, ok in enumerate(successes):
+            ep = {"trial": f"trial_{i:03d}", "repeat_idx": 0, "type": TYPES[i % 2],
+                  "completed_goal_conditions": 2 if ok else 1, "total_goal_conditions": 2}
+            res["successes" if ok else "failures"].append(ep)
+        (d / "eval" / split).mkdir()
+        (d / "eval" / split / "results.json").write_text(json.dumps(res))
+    return d
+
+
+@pytest.fixture
+def grid(tmp_path):
+    rng = np.random.default_rng(0)
+    dirs = []
+    for seed in range(3):
+        dirs.append(make_run(tmp_path, f"base-{seed}", "none", 0, seed, list(rng.random(40) < 0.3)))
+        dirs.append(make_run(tmp_path, f"mat3-{seed}", "l,g,s", 3, seed, list(rng.random(40) < 0.5)))
+        dirs.append(make_run(tmp_path, f"mat7-{seed}", "l,g,s", 7, seed, list(rng.random(40) < 0.8)))
+    return dirs
+
+
+def test_rows_group_seeds_and_compare_to_baseline(grid):
+    rep = build_report(grid)
+    assert [r.condition.perturb for r in rep.rows] == ["none", "l,g,s", "l,g,s"]
+    assert all(len(r.runs) == 3 for r in rep.rows)
+    base, _, mat7 = rep.rows
+    cell = mat7.cells["valid_unseen"]["SR"]
+    assert cell.lo <= cell.mean <= cell.hi and cell.std > 0
+    d, lo, hi, p = mat7.delta["valid_unseen"]
+    assert d > 0.3 and lo > 0 and p < 0.05
+    assert rep.best[("valid_unseen", "SR")] == mat7.condition
+    assert "valid_unseen" not in base.delta
+
+
+def test_sr_and_gc_by_hand(tmp_path):
+    runs = [make_run(tmp_path, "a", "none", 0, 0, [1, 0, 0, 1]), make_run(tmp_path, "b", "none", 0, 1, [1, 1, 0, 1])]
+    rep = build_report(runs)
+    cell = rep.rows[0].cells["valid_seen"]
+    assert cell["SR"].mean == pytest.approx((0.5 + 0.75) / 2)
+    assert cell["SR"].std == pytest.approx(np.std([0.5, 0.75], ddof=1))
+    assert cell["GC"].mean == pytest.approx(((6 / 8) + (7 / 8)) / 2)  # pooled over episodes per seed
+    assert rep.rows[0].sr_by_type["pick_and_place_simple"] == pytest.approx(0.5)
+
+
+def test_report_of_copied_runs_is_identical(grid, tmp_path):
+    out1 = tmp_path / "r1"
+    files1 = write_report(grid, out1)
+    copies = []
+    for d in grid:
+        dst = tmp_path / "copy" / Path(d).name
+        shutil.copytree(d, dst)
+        copies.append(dst)
+    out2 = tmp_path / "r2"
+    files2 = write_report(copies, out2)
+    assert [f.name for f in files1] == [f.name for f in files2]
+    assert {"report.md", "report.csv", "report.tex", "alpha.png"} <= {f.name for f in files1}
+    for a, b in zip(files1, files2):
+        assert a.read_bytes() == b.read_bytes(), a.name
+
+
+def test_markdown_marks_best_and_f1(grid):
+    md = render_markdown(build_report(grid))
+    assert "**" in md and "Table 4 analog" in md and "ground-truth count | 10" in md
+
+
+def test_bad_run_dir_is_named(tmp_path):
+    (tmp_path / "x").mkdir()
+    with pytest.raises(ReportError, match="config.toml"):
+        read_run(tmp_path / "x")
+    with pytest.raises(ReportError, match="unknown format"):
+        write_report([], tmp_path / "o", ("pdf",))
