@@ -118,6 +118,222 @@ def report(
         typer.echo(str(f))
 
 
+def _perturb_option(value: Optional[str]) -> Optional[str]:
+    """Validate --perturb early: any of l, g, s (comma-separated or not) or none."""
+    if value is not None:
+        from alfredmat.adversarial import parse_perturb
+
+        try:
+            parse_perturb(value)
+        except ValueError as e:
+            raise typer.BadParameter(str(e)) from None
+    return value
+
+
+def _choice(*choices: str):
+    """A callback that accepts None or one of `choices`."""
+    def check(value: Optional[str]) -> Optional[str]:
+        if value is not None and value not in choices:
+            raise typer.BadParameter(f"{value!r} is not one of {', '.join(choices)}")
+        return value
+    return check
+
+
+@app.command(epilog="Examples: alfredmat train --shards shards/train --out runs/mat --lm tiny --perturb l,g,s --alpha 7 | "
+                    "alfredmat train --shards shards/train --out runs/hlsm --perturb none | "
+                    "torchrun --nproc_per_node 2 -m alfredmat train --shards shards/train --out runs/ddp --lm tiny --batch-size 2")
+def train(
+    out: str = typer.Option(..., help="Run directory; must be new or empty unless --resume."),
+    shards: Optional[str] = typer.Option(None, help="Training split directory (manifest.json + Parquet shards)."),
+    lm: Optional[str] = typer.Option(None, help="Language model: bert-base-uncased (default; local cache only), "
+                                                "tiny (small BERT built offline), or a local PATH."),
+    lm_frozen: Optional[bool] = typer.Option(None, "--lm-frozen/--lm-trainable", help="Freeze the LM and cache "
+                                                                                        "instruction embeddings."),
+    perturb: Optional[str] = typer.Option(None, callback=_perturb_option,
+                                          help="Perturbed embeddings: any of l,g,s, or none = HLSM (default l,g,s)."),
+    alpha: Optional[int] = typer.Option(None, min=1, help="Adversarial steps per update (default 7)."),
+    adv_optimizer: Optional[str] = typer.Option(None, callback=_choice("mat", "villa", "reference"),
+                                                help="Perturbation update: mat | villa | reference (default mat)."),
+    adv_impl: Optional[str] = typer.Option(None, callback=_choice("fused", "naive"),
+                                           help="fused: encoders once per step | naive: whole model per pass."),
+    eta: Optional[float] = typer.Option(None, help="Perturbation step size η (default 1e-3)."),
+    rho1: Optional[float] = typer.Option(None, help="First-moment decay ρ1 (default 0.9)."),
+    rho2: Optional[float] = typer.Option(None, help="Second-moment decay ρ2 (default 0.999)."),
+    epsilon: Optional[float] = typer.Option(None, help="Per-episode ε-ball radius (default 1.0; the paper gives none)."),
+    kl_weight: Optional[float] = typer.Option(None, help="λ of the symmetric KL (default 1.5)."),
+    literal_step: Optional[bool] = typer.Option(None, "--literal-step/--scaled-step",
+                                                help="Paper's literal unit step Δ/‖Δ‖ instead of η·Δ/‖Δ‖."),
+    epochs: Optional[int] = typer.Option(None, min=1, help="Epochs (default 6)."),
+    batch_size: Optional[int] = typer.Option(None, min=1, help="Episodes per step over all ranks (default 1)."),
+    lr: Optional[float] = typer.Option(None, help="Learning rate outside the LM (default 5e-5)."),
+    lm_lr: Optional[float] = typer.Option(None, help="Peak LM learning rate (default 2e-5)."),
+    lm_warmup_steps: Optional[int] = typer.Option(None, min=0, help="LM warm-up steps (default 30000)."),
+    lm_decay_steps: Optional[int] = typer.Option(None, min=0, help="LM linear-decay steps (default 50000)."),
+    seed: Optional[int] = typer.Option(None, help="Seed of init, data order and dropout (default 0)."),
+    max_steps: Optional[int] = typer.Option(None, min=0, help="Stop after N steps in total (default 0 = no limit)."),
+    checkpoint_every: Optional[int] = typer.Option(None, min=0, help="Also checkpoint every N steps (default 0)."),
+    limit_episodes: Optional[int] = typer.Option(None, min=0, help="Use only the first N episodes (default 0 = all)."),
+    workers: Optional[int] = typer.Option(None, min=0, help="DataLoader workers per rank (default 0)."),
+    device: Optional[str] = typer.Option(None, callback=_choice("auto", "cpu", "cuda"),
+                                         help="auto | cpu | cuda (bf16 autocast on cuda; default auto)."),
+    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help="Show a progress bar."),
+    config: Optional[str] = typer.Option(None, help="TOML settings file (layout of a run's config.toml)."),
+    resume: bool = typer.Option(False, help="Continue RUN from its last checkpoint with its saved config."),
+) -> None:
+    """Train the HLSM subgoal model with MAT (or a baseline); writes config.toml, metrics.jsonl, checkpoints.
+
+    Precedence: defaults, then --config, then explicit options; with --resume the run's config.toml
+    replaces the defaults.
+    """
+    from alfredmat.model.language import LanguageModelError
+    from alfredmat.model.shards import ShardError
+    from alfredmat.train import resolve_config, run
+
+    overrides = {"data.shards": shards, "lm.name": lm, "lm.frozen": lm_frozen, "adversarial.alpha": alpha,
+                 "adversarial.optimizer": adv_optimizer, "adversarial.impl": adv_impl, "adversarial.eta": eta,
+                 "adversarial.rho1": rho1, "adversarial.rho2": rho2, "adversarial.epsilon": epsilon,
+                 "adversarial.kl_weight": kl_weight, "adversarial.literal_step": literal_step, "epochs": epochs,
+                 "data.batch_size": batch_size, "optim.lr": lr, "optim.lm_lr": lm_lr,
+                 "optim.lm_warmup_steps": lm_warmup_steps, "optim.lm_decay_steps": lm_decay_steps, "seed": seed,
+                 "max_steps": max_steps, "checkpoint_every": checkpoint_every,
+                 "data.limit_episodes": limit_episodes, "data.workers": workers, "device": device,
+                 "progress": progress}
+    if perturb is not None:
+        from alfredmat.adversarial import parse_perturb
+
+        overrides["adversarial.perturb"] = parse_perturb(perturb)
+    try:
+        cfg = resolve_config(out, {k: v for k, v in overrides.items() if v is not None}, config, resume)
+        if not cfg.data.shards:
+            fail("--shards is required")
+        summary = run(cfg, resume)
+    except (ShardError, LanguageModelError, FileExistsError, FileNotFoundError) as e:
+        fail(str(e), code=1)
+    except ValueError as e:
+        fail(str(e))
+    if summary["checkpoint"]:
+        typer.echo(f"{summary['step']} steps; last checkpoint {summary['checkpoint']}")
+
+
+@bench_app.command("train", epilog="Example: alfredmat bench train --json")
+def bench_train(
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    repeats: int = typer.Option(3, min=1, help="Timed repetitions of the clean and fused steps (median)."),
+    naive_repeats: int = typer.Option(2, min=1, help="Timed repetitions of the naive step."),
+    threads: int = typer.Option(0, min=0, help="torch CPU threads (0 = torch's default)."),
+) -> None:
+    """Time one training step (10-subgoal episode, BERT-base-sized random LM): clean, MAT α=7 fused, naive."""
+    from alfredmat.bench_train import BenchTrainConfig, run
+
+    r = run(BenchTrainConfig(repeats=repeats, naive_repeats=naive_repeats, threads=threads))
+    if as_json:
+        typer.echo(json.dumps(r))
+    else:
+        typer.echo(f"clean {r['clean_ms']} ms, MAT fused {r['mat_fused_ms']} ms ({r['fused_over_clean']}x clean), "
+                   f"MAT naive {r['mat_naive_ms']} ms ({r['naive_over_fused']}x fused), {r['threads']} threads")
+
+
+@app.command("eval", epilog="Examples: alfredmat eval --policy expert --split unseen --alfred-root ~/alfred "
+                             "--out runs/eval-expert | alfredmat eval --split seen --alfred-root ~/alfred "
+                             "--out runs/partial --max-subgoals 3 --dump-states")
+def eval_(
+    alfred_root: str = typer.Option(..., help="ALFRED checkout (data/json_2.1.0, data/splits, gen/layouts)."),
+    split: str = typer.Option("unseen", help="seen | unseen | train (tests_* have no plans to score)."),
+    out: str = typer.Option(..., help="Output directory; a rerun with the same settings resumes."),
+    policy: str = typer.Option("expert", help="High-level controller: expert (model: not yet available)."),
+    limit: Optional[int] = typer.Option(None, min=0, help="Only the first N episodes of the split."),
+    max_subgoals: Optional[int] = typer.Option(None, min=0, help="Stop each episode after K subgoals."),
+    dump_states: bool = typer.Option(False, help="Write final states to OUT/states/<task_id>_<repeat_idx>.json."),
+    expert_nav: str = typer.Option("expert", help="expert: walk to the expert's poses | computed: world's own."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
+) -> None:
+    """Closed-loop evaluation in the symbolic world: episodes.jsonl, results.json (SR, GC, PLW-SR, PLW-GC)."""
+    import contextlib
+
+    from alfredmat.alfred.splits import AlfredRootError
+    from alfredmat.sim.evaluate import EvalConfig, run
+    from alfredmat.sim.metrics import headline
+    from alfredmat.sim.progress import episode_bar
+    from alfredmat.sim.records import RunDirError
+
+    try:
+        cfg = EvalConfig(alfred_root, split, out, policy, limit, max_subgoals, dump_states, expert_nav)
+        with episode_bar(f"eval {cfg.split}") if progress else contextlib.nullcontext() as bar:
+            res = run(cfg, bar)
+    except (ValueError, AlfredRootError, RunDirError) as e:
+        fail(str(e))
+    h = headline(res)
+    typer.echo(f"{h['episodes']} episodes: SR {h['SR']:.4f}, GC {h['GC']:.4f}, PLW-SR {h['PLW_SR']:.4f}, "
+               f"PLW-GC {h['PLW_GC']:.4f}; {len(res['errors'])} unreadable -> {out}/results.json")
+
+
+@bench_app.command("eval", epilog="Example: alfredmat bench eval --alfred-root ~/alfred --split unseen --json")
+def bench_eval(
+    alfred_root: str = typer.Option(..., help="ALFRED checkout."),
+    split: str = typer.Option("unseen", help="seen | unseen | train."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Time the expert replay of a whole split in the symbolic world (episodes/s, SR, GC)."""
+    from alfredmat.alfred.splits import AlfredRootError
+    from alfredmat.sim.bench import bench_eval as bench
+
+    try:
+        r = bench(alfred_root, split)
+    except (ValueError, AlfredRootError) as e:
+        fail(str(e))
+    if as_json:
+        typer.echo(json.dumps(r))
+    else:
+        typer.echo(f"{r['episodes']} episodes in {r['seconds']} s = {r['episodes_per_s']} ep/s; "
+                   f"SR {r['SR']:.4f}, GC {r['GC']:.4f}, PLW-SR {r['PLW_SR']:.4f}")
+
+
+@app.command(epilog="Example: alfredmat grid --out runs/table3 --preset paper-table3 --seeds 0,1,2 "
+                    "--shards shards --alfred-root ~/alfred --train-args '--lm tiny --epochs 1' --jobs 2")
+def grid(
+    out: str = typer.Option(..., help="Grid directory; cells go to OUT/cells/<name>/."),
+    shards: str = typer.Option(..., help="Shards directory of `alfredmat preprocess`."),
+    alfred_root: str = typer.Option(..., help="ALFRED root, for the evaluations."),
+    preset: Optional[str] = typer.Option(None, help="paper-table3 or paper-alpha."),
+    spec: Optional[str] = typer.Option(None, help="A grid spec TOML ([grid], [train] args, [eval] args)."),
+    perturb: list[str] = typer.Option([], help="A perturbation set (l,g,s subset or none); repeat the option."),
+    alpha: str = typer.Option("7", help="Comma-separated alphas."),
+    adv_optimizer: str = typer.Option("mat", help="Comma-separated optimisers: mat, villa, reference."),
+    seeds: str = typer.Option("0", help="Comma-separated seeds."),
+    jobs: int = typer.Option(1, help="Cells run in parallel."),
+    train_args: str = typer.Option("", help="Extra `alfredmat train` options, quoted."),
+    eval_args: str = typer.Option("", help="Extra `alfredmat eval` options, quoted."),
+    dry_run: bool = typer.Option(False, help="Print every cell's commands and states; run nothing."),
+) -> None:
+    """Train and evaluate every cell of an ablation grid (perturbation sets x alpha x optimiser x seeds).
+
+    Finished cells are kept on a rerun, half-trained ones resume, failing ones are recorded.
+    """
+    import shlex
+
+    from alfredmat.grid import PRESETS, GridConfig, cells_from_axes, read_spec, run_grid
+
+    try:
+        extra = read_spec(spec) if spec else {}
+        cells = list(extra.get("cells", []))
+        if preset:
+            if preset not in PRESETS:
+                raise ValueError(f"unknown preset {preset!r} (choose from {', '.join(PRESETS)})")
+            cells += PRESETS[preset]
+        if perturb:
+            cells += cells_from_axes(perturb, [int(a) for a in split_list(alpha)], list(split_list(adv_optimizer)))
+        cfg = GridConfig(out, shards, alfred_root, cells, extra.get("seeds") or tuple(int(x) for x in split_list(seeds)),
+                         jobs, tuple(extra.get("train_args", ())) + tuple(shlex.split(train_args)),
+                         tuple(extra.get("eval_args", ())) + tuple(shlex.split(eval_args)), dry_run)
+        results = run_grid(cfg)
+    except ValueError as e:
+        fail(str(e))
+    failed = [k for k, v in results.items() if v == "failed"]
+    typer.echo(f"{len(results) - len(failed)} cells done, {len(failed)} failed" + (f": {', '.join(failed)}" if failed else ""))
+    if failed:
+        raise typer.Exit(1)
+
+
 def main() -> None:
     """Entry point for `python -m alfredmat`."""
     app()

@@ -1,0 +1,231 @@
+"""`alfredmat grid`: train + evaluate every cell of an ablation grid, resumably and in parallel.
+
+    alfredmat grid --out runs/t3 --preset paper-table3 --seeds 0,1,2 --shards shards --alfred-root ~/alfred
+
+A cell is one (perturbation set, α, optimiser, seed). Its directory is an ordinary run directory
+(`alfredmat train --out`), evaluated on valid_seen and valid_unseen (`alfredmat eval --run`), so
+`alfredmat report GRID/cells/*` reads it like any run. Each cell is a chain of separate
+`alfredmat` processes whose command lines are printed (and saved in the cell's `commands.sh`) so
+that they can be handed to a cluster scheduler instead. A finished cell is skipped on a rerun, a
+half-trained one resumes from its checkpoint (`train --resume`), and a failing cell is recorded in
+its `cell.json` while the others go on.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import shlex
+import subprocess
+import sys
+import threading
+import time
+import tomllib
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from alfredmat.util.io import atomic_write_text
+
+PRESETS: dict[str, list[dict]] = {
+    # Table 3: the HLSM baseline, full MAT, (i) the VILLA update, (ii) one perturbation dropped.
+    "paper-table3": [
+        {"perturb": "none", "alpha": 0, "optimizer": "mat"},
+        {"perturb": "l,g,s", "alpha": 7, "optimizer": "mat"},
+        {"perturb": "l,g,s", "alpha": 7, "optimizer": "villa"},
+        {"perturb": "g,s", "alpha": 7, "optimizer": "mat"},
+        {"perturb": "l,s", "alpha": 7, "optimizer": "mat"},
+        {"perturb": "l,g", "alpha": 7, "optimizer": "mat"},
+    ],
+    # Fig. 4: α swept for full MAT.
+    "paper-alpha": [{"perturb": "l,g,s", "alpha": a, "optimizer": "mat"} for a in (3, 5, 7, 9, 11)],
+}
+EVAL_SPLITS = ("valid_seen", "valid_unseen")
+
+
+@dataclass(frozen=True)
+class CellSpec:
+    """One grid cell."""
+
+    perturb: str
+    alpha: int
+    optimizer: str
+    seed: int
+
+    @property
+    def name(self) -> str:
+        """Directory name: readable and unique within a grid."""
+        p = self.perturb.replace(",", "") if self.perturb != "none" else "none"
+        head = "hlsm" if self.perturb == "none" else f"{self.optimizer}-{p}-a{self.alpha}"
+        return f"{head}-s{self.seed}"
+
+
+@dataclass
+class GridConfig:
+    """Options of `alfredmat grid`."""
+
+    out: str
+    shards: str
+    alfred_root: str
+    cells: list[dict] = field(default_factory=list)  # perturb/alpha/optimizer combinations
+    seeds: tuple[int, ...] = (0,)
+    jobs: int = 1
+    train_args: tuple[str, ...] = ()
+    eval_args: tuple[str, ...] = ()
+    dry_run: bool = False
+    show_table: bool = True
+
+    def __post_init__(self) -> None:
+        if self.jobs < 1:
+            raise ValueError(f"jobs: must be at least 1, got {self.jobs}")
+        if not self.cells:
+            raise ValueError("the grid has no cells: give --preset, --spec or --perturb/--alpha")
+
+    def specs(self) -> list[CellSpec]:
+        """Every cell, seeds innermost; duplicates removed (the baseline ignores α and optimiser)."""
+        out: dict[str, CellSpec] = {}
+        for c, seed in itertools.product(self.cells, self.seeds):
+            none = c["perturb"] == "none"
+            spec = CellSpec(c["perturb"], 0 if none else int(c["alpha"]), "mat" if none else c["optimizer"], seed)
+            out.setdefault(spec.name, spec)
+        return list(out.values())
+
+
+def cells_from_axes(perturbs: list[str], alphas: list[int], optimizers: list[str]) -> list[dict]:
+    """The full product of the given axes."""
+    return [{"perturb": p, "alpha": a, "optimizer": o} for p, a, o in itertools.product(perturbs, alphas, optimizers)]
+
+
+def read_spec(path: str) -> dict:
+    """A grid spec TOML: [grid] perturb/alpha/adv_optimizer/seeds lists or preset; [train]/[eval] args."""
+    try:
+        raw = tomllib.loads(Path(path).read_text())
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise ValueError(f"{path}: cannot read grid spec ({e})") from None
+    g = raw.get("grid", {})
+    cells = list(PRESETS[g["preset"]]) if "preset" in g else []
+    if "perturb" in g:
+        cells += cells_from_axes(list(g["perturb"]), [int(a) for a in g.get("alpha", [7])],
+                                 list(g.get("adv_optimizer", ["mat"])))
+    return {"cells": cells, "seeds": tuple(int(s) for s in g.get("seeds", [0])),
+            "train_args": tuple(str(a) for a in raw.get("train", {}).get("args", [])),
+            "eval_args": tuple(str(a) for a in raw.get("eval", {}).get("args", []))}
+
+
+# --- one cell ------------------------------------------------------------------------------------
+def cell_commands(cfg: GridConfig, spec: CellSpec, resume: bool) -> list[list[str]]:
+    """The cell's command lines: train (or resume), then one eval per split."""
+    run = str(Path(cfg.out) / "cells" / spec.name)
+    train = ["alfredmat", "train", "--shards", cfg.shards, "--out", run, "--perturb", spec.perturb,
+             "--seed", str(spec.seed)]
+    if spec.perturb != "none":
+        train += ["--alpha", str(spec.alpha), "--adv-optimizer", spec.optimizer]
+    train += list(cfg.train_args) + (["--resume"] if resume else [])
+    evals = [["alfredmat", "eval", "--run", run, "--split", s.removeprefix("valid_"), "--alfred-root",
+              cfg.alfred_root, *cfg.eval_args] for s in EVAL_SPLITS]
+    return [train, *evals]
+
+
+def cell_state(cfg: GridConfig, spec: CellSpec) -> str:
+    """done (both evaluations written), failed, partial (a run directory exists) or pending."""
+    run = Path(cfg.out) / "cells" / spec.name
+    if all((run / "eval" / s / "results.json").exists() for s in EVAL_SPLITS):
+        return "done"
+    rec = run / "cell.json"
+    if rec.exists() and json.loads(rec.read_text()).get("status") == "failed":
+        return "failed"
+    return "partial" if (run / "config.toml").exists() else "pending"
+
+
+def run_cell(cfg: GridConfig, spec: CellSpec, states: dict[str, str]) -> str:
+    """Run one cell's chain of commands; returns the final status."""
+    run = Path(cfg.out) / "cells" / spec.name
+    prior = cell_state(cfg, spec)
+    if prior == "done":
+        states[spec.name] = "done (kept)"
+        return "done"
+    cmds = cell_commands(cfg, spec, resume=prior in ("partial", "failed") and (run / "config.toml").exists())
+    run.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(run.parent / f"{spec.name}.commands.sh", "\n".join(shlex.join(c) for c in cmds) + "\n")
+    log = run.parent / f"{spec.name}.log"
+    t0 = time.time()
+    for i, cmd in enumerate(cmds):
+        states[spec.name] = ("training" if i == 0 else f"eval {EVAL_SPLITS[i - 1]}")
+        with log.open("a") as fh:
+            fh.write(f"$ {shlex.join(cmd)}\n")
+            fh.flush()
+            rc = subprocess.run([sys.executable, "-m", "alfredmat", *cmd[1:]], stdout=fh, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL).returncode
+        if rc != 0:
+            _record(run, "failed", f"`{shlex.join(cmd)}` exited {rc}; see {log}", time.time() - t0, spec)
+            states[spec.name] = "failed"
+            return "failed"
+    _record(run, "done", "", time.time() - t0, spec)
+    states[spec.name] = "done"
+    return "done"
+
+
+def _record(run: Path, status: str, error: str, seconds: float, spec: CellSpec) -> None:
+    atomic_write_text(run / "cell.json", json.dumps({"status": status, "error": error, "seconds": round(seconds, 1),
+                                                     "cell": asdict(spec)}, indent=1) + "\n")
+
+
+# --- the grid ------------------------------------------------------------------------------------
+def run_grid(cfg: GridConfig) -> dict[str, str]:
+    """Run every cell (up to `jobs` at once); returns cell name → final status."""
+    specs = cfg.specs()
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "grid.json", json.dumps({"config": asdict(cfg), "cells": [s.name for s in specs]},
+                                                    indent=1, default=list) + "\n")
+    for spec in specs:
+        resume = cell_state(cfg, spec) in ("partial", "failed")
+        for cmd in cell_commands(cfg, spec, resume):
+            print(shlex.join(cmd), flush=True)
+    if cfg.dry_run:
+        return {s.name: cell_state(cfg, s) for s in specs}
+    states = {s.name: cell_state(cfg, s) for s in specs}
+    with _live_table(states, cfg.show_table), ThreadPoolExecutor(max_workers=cfg.jobs) as pool:
+        results = dict(zip([s.name for s in specs], pool.map(lambda s: run_cell(cfg, s, states), specs)))
+    atomic_write_text(out / "status.json", json.dumps(results, indent=1) + "\n")
+    return results
+
+
+class _live_table:
+    """A rich Live table of cell states, refreshed from a background thread."""
+
+    def __init__(self, states: dict[str, str], enabled: bool) -> None:
+        self.states, self.enabled = states, enabled
+        self._stop = threading.Event()
+
+    def _render(self):
+        from rich.table import Table
+
+        t = Table(title="alfredmat grid")
+        t.add_column("cell")
+        t.add_column("state")
+        colours = {"done": "green", "failed": "red", "training": "yellow"}
+        for name, st in self.states.items():
+            t.add_row(name, f"[{colours.get(st.split(' ')[0], 'white')}]{st}")
+        return t
+
+    def __enter__(self) -> "_live_table":
+        if self.enabled:
+            from rich.console import Console
+            from rich.live import Live
+
+            self._live = Live(self._render(), console=Console(stderr=True), refresh_per_second=2)
+            self._live.__enter__()
+            self._thread = threading.Thread(target=self._loop, daemon=True)
+            self._thread.start()
+        return self
+
+    def _loop(self) -> None:
+        while not self._stop.wait(0.5):
+            self._live.update(self._render())
+
+    def __exit__(self, *exc) -> None:
+        if self.enabled:
+            self._stop.set()
+            self._live.update(self._render())
+            self._live.__exit__(*exc)
