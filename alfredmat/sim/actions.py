@@ -1,0 +1,201 @@
+"""THOR's seven interactions: preconditions (a failure returns its reason) and effects.
+
+Each rule checks everything before it changes anything, so a failed action leaves the world as it was.
+The wrapper sets follow ALFRED's environment (alfred-format.md §6): a successful ToggleObjectOn of a
+Microwave heats its contents, CloseObject of a Fridge cools its contents, ToggleObjectOn of a Faucet
+cleans the contents of the sink basin nearest to it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+from alfredmat.alfred.geometry import Pose
+from alfredmat.alfred.vocab import KNIVES, accepts
+from alfredmat.sim.reach import reach_failure
+from alfredmat.sim.state import Vec3, World, WorldObject
+
+ReachRule = Callable[[Pose, str, Vec3], "str | None"]
+
+# What a slice leaves: piece class and count, ids `<parent id>|<piece class>_<k>` for k = 1..count.
+# Counts are the highest piece index any train plan touches (measured; pieces are numbered from 1).
+SLICE_PIECES: dict[str, tuple[str, int]] = {
+    "Apple": ("AppleSliced", 2), "Bread": ("BreadSliced", 8), "Lettuce": ("LettuceSliced", 7),
+    "Potato": ("PotatoSliced", 8), "Tomato": ("TomatoSliced", 6), "Egg": ("EggCracked", 1),
+}
+# ALFRED's planner puts the slicing knife down in whatever receptacle it visits next (Fridge, Microwave,
+# Cabinet, GarbageCan, Shelf: 421 puts over train + valid, the only puts outside VAL_RECEPTACLE_OBJECTS)
+# and THOR, called with forceAction, takes it: knives go into any receptacle.
+PLACE_ANYWHERE = KNIVES
+PUT_NEAR_M = 1.0  # a put object lands on the receptacle at most this far from the agent
+
+
+def interact(w: World, action: str, target_id: str, reach: ReachRule = reach_failure) -> str | None:
+    """Apply one interaction to `target_id` (for PutObject: the receptacle); None on success."""
+    rule = _RULES.get(action)
+    if rule is None:
+        return f"unknown interaction {action!r}"
+    o = w.objects.get(target_id)
+    if o is None or target_id in w.removed:
+        return f"no object {target_id}"
+    if w.in_hand(target_id) and action != "PickupObject":
+        return "target is in the hand"
+    if action != "PickupObject" and w.hidden(target_id):
+        return "target is inside a closed receptacle"
+    return rule(w, o, reach)
+
+
+def touch_failure(w: World, o: WorldObject, reach: ReachRule = reach_failure) -> str | None:
+    """None when the agent can touch `o`: from its openable.json pose (THOR-verified by ALFRED's
+    planner, whatever the pivot says), or within reach and in view by `reach`."""
+    planned = w.planner_poses.get(o.object_id)
+    if planned is not None and (planned.x, planned.z, planned.rotation) == (w.pose.x, w.pose.z, w.pose.rotation):
+        return None
+    return reach(w.pose, o.object_type, o.position)
+
+
+_touch = touch_failure
+
+
+def _pickup(w: World, o: WorldObject, reach: ReachRule) -> str | None:
+    if w.held is not None:
+        return "hands are full"
+    if not o.pickupable:
+        return f"{o.object_type} is not pickupable"
+    if w.hidden(o.object_id):
+        return "inside a closed receptacle"
+    why = _touch(w, o, reach)
+    if why:
+        return why
+    w.detach(o.object_id)
+    w.held = o.object_id
+    return None
+
+
+def _put(w: World, r: WorldObject, reach: ReachRule) -> str | None:
+    if w.held is None:
+        return "nothing in hand"
+    held = w.objects[w.held]
+    if not r.receptacle or not (accepts(r.object_type, held.object_type) or held.object_type in PLACE_ANYWHERE):
+        return f"{r.object_type} does not accept {held.object_type}"
+    if r.openable and not r.is_open:
+        return f"{r.object_type} is closed"
+    why = _touch(w, r, reach)
+    if why:
+        return why
+    w.attach(held.object_id, r.object_id)
+    w.move(held.object_id, _landing(w.pose, r.position))
+    w.held = None
+    return None
+
+
+def _landing(pose: Pose, rec: Vec3) -> Vec3:
+    """Where THOR leaves a put object: on the receptacle, on the side facing the agent."""
+    dx, dz = rec[0] - pose.x, rec[2] - pose.z
+    dh = math.hypot(dx, dz)
+    if dh <= PUT_NEAR_M:
+        return rec
+    k = PUT_NEAR_M / dh
+    return (pose.x + dx * k, rec[1], pose.z + dz * k)
+
+
+def _open(w: World, o: WorldObject, reach: ReachRule) -> str | None:
+    if not o.openable:
+        return f"{o.object_type} is not openable"
+    if o.is_open:
+        return "already open"
+    why = _touch(w, o, reach)
+    if why:
+        return why
+    o.is_open = True
+    return None
+
+
+def _close(w: World, o: WorldObject, reach: ReachRule) -> str | None:
+    if not o.openable:
+        return f"{o.object_type} is not openable"
+    if not o.is_open:
+        return "already closed"
+    why = _touch(w, o, reach)
+    if why:
+        return why
+    o.is_open = False
+    if o.object_type == "Fridge":
+        w.cooled.update(o.contents)
+    return None
+
+
+def _toggle_on(w: World, o: WorldObject, reach: ReachRule) -> str | None:
+    if not o.toggleable:
+        return f"{o.object_type} is not toggleable"
+    if o.is_toggled:
+        return "already on"
+    why = _touch(w, o, reach)
+    if why:
+        return why
+    o.is_toggled = True
+    if o.object_type == "Microwave":
+        w.heated.update(o.contents)
+    elif o.object_type == "Faucet":
+        _clean_under(w, o)
+    return None
+
+
+def _clean_under(w: World, faucet: WorldObject) -> None:
+    basins = [b for b in w.objects.values() if b.object_type == "SinkBasin"]
+    if not basins:
+        return
+    basin = min(basins, key=lambda b: math.dist(b.position, faucet.position))
+    w.cleaned.update(basin.contents)
+    for oid in basin.contents:
+        w.objects[oid].is_dirty = False
+
+
+def _toggle_off(w: World, o: WorldObject, reach: ReachRule) -> str | None:
+    if not o.toggleable:
+        return f"{o.object_type} is not toggleable"
+    if not o.is_toggled:
+        return "already off"
+    why = _touch(w, o, reach)
+    if why:
+        return why
+    o.is_toggled = False
+    return None
+
+
+def _slice(w: World, o: WorldObject, reach: ReachRule) -> str | None:
+    if w.held is None or w.objects[w.held].object_type not in KNIVES:
+        return "slicing needs a knife in hand"
+    if not o.sliceable or o.is_sliced:
+        return f"{o.object_type} cannot be sliced"
+    why = _touch(w, o, reach)
+    if why:
+        return why
+    _make_pieces(w, o)
+    return None
+
+
+def _make_pieces(w: World, o: WorldObject) -> None:
+    """Replace a sliced object by its pieces, in the same receptacle and at the same place."""
+    cls, count = SLICE_PIECES[o.object_type]
+    parent = o.parent
+    for k in range(1, count + 1):
+        pid = f"{o.object_id}|{cls}_{k}"
+        w.objects[pid] = WorldObject(pid, cls, o.position)
+        if parent is not None:
+            w.attach(pid, parent)
+    o.is_sliced = True
+    w.detach(o.object_id)
+    w.removed.add(o.object_id)
+
+
+_RULES = {
+    "PickupObject": _pickup,
+    "PutObject": _put,
+    "OpenObject": _open,
+    "CloseObject": _close,
+    "ToggleObjectOn": _toggle_on,
+    "ToggleObjectOff": _toggle_off,
+    "SliceObject": _slice,
+}

@@ -1,0 +1,61 @@
+"""Fit the per-class reach allowances on the expert's own interaction poses of a split.
+
+    python -m alfredmat.sim.calibrate /path/to/alfred [--split train]
+
+Replays every trajectory with a rule that admits any reach but records where each target lay
+(horizontal distance, bearing) relative to the expert's dead-reckoned pose, then writes the smallest
+allowances that admit them all (reach.fit_extents) to sim/data/reach_allowances.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+
+from alfredmat.alfred.geometry import Pose
+from alfredmat.alfred.layout import load_layout
+from alfredmat.alfred.splits import AlfredRoot, group_by_task
+from alfredmat.alfred.trajectory import TrajectoryError, read_trajectory
+from alfredmat.sim.episode import Limits, Runner
+from alfredmat.sim.expert import ExpertPolicy
+from alfredmat.sim.loop import run_episode
+from alfredmat.sim.policy import EpisodeContext
+from alfredmat.sim.reach import ALLOWANCES_FILE, Offset, fit_extents, offset
+from alfredmat.sim.setup import episode_world
+
+
+def interaction_offsets(root: str, split: str, every: int = 1) -> dict[str, list[Offset]]:
+    """Per target class, the offsets of every expert interaction (every `every`-th trajectory)."""
+    ar = AlfredRoot.find(root)
+    samples: dict[str, list[Offset]] = defaultdict(list)
+
+    def record(pose: Pose, object_type: str, position: tuple[float, float, float]) -> None:
+        samples[object_type].append(offset(pose, position))
+
+    for task in list(group_by_task(ar.episodes(split)))[::every]:
+        try:
+            traj = read_trajectory(ar.traj_path(split, task))
+            layout = load_layout(str(ar.layouts), traj.scene_num)
+        except TrajectoryError:
+            continue
+        runner = Runner(episode_world(traj, layout), layout.grid, Limits(), observe=False, reach=record)
+        run_episode(runner, ExpertPolicy(), EpisodeContext(traj.task_id, 0, traj.task_type, "", traj))
+    return dict(samples)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Fit on a split and write the shipped table."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("root")
+    ap.add_argument("--split", default="train")
+    args = ap.parse_args(argv)
+    samples = interaction_offsets(args.root, args.split)
+    table = fit_extents(samples)
+    ALLOWANCES_FILE.parent.mkdir(parents=True, exist_ok=True)
+    ALLOWANCES_FILE.write_text(json.dumps(table, indent=1, sort_keys=True) + "\n")
+    print(f"wrote {ALLOWANCES_FILE}: {len(table)} classes, {sum(map(len, samples.values()))} interactions")
+
+
+if __name__ == "__main__":
+    main()

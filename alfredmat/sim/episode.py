@@ -1,0 +1,127 @@
+"""One closed-loop episode: a public `step` that counts steps and failures, and the subgoal loop
+(predict → ground → explore if unseen → navigate → interact) that any `Policy` drives.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from alfredmat.alfred.geometry import VoxelGrid, step_pose
+from alfredmat.alfred.observe import ObservedMap, look_around, visible
+from alfredmat.alfred.vocab import INTERACTIONS, NAVIGATION_ACTIONS
+from alfredmat.sim.actions import ReachRule, interact
+from alfredmat.sim.reach import reach_failure
+from alfredmat.sim.state import World, cell_of
+
+MIN_HORIZON, MAX_HORIZON = -30, 60
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Episode bounds (ALFRED's 1000 steps and 10 failures) and the exploration budget."""
+
+    max_steps: int = 1000
+    max_failures: int = 10
+    max_subgoals: int | None = None  # stop after this many subgoals (partial-plan states)
+    explore_waypoints: int = 6
+    explore_steps: int = 200
+
+    def __post_init__(self) -> None:
+        for name in ("max_steps", "max_failures", "explore_waypoints", "explore_steps"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"Limits.{name} must be >= 0, got {getattr(self, name)}")
+        if self.max_subgoals is not None and self.max_subgoals < 0:
+            raise ValueError(f"Limits.max_subgoals must be >= 0 or None, got {self.max_subgoals}")
+
+
+@dataclass
+class Runner:
+    """The world plus the counters of ALFRED's evaluation; `step` is the only way to act."""
+
+    world: World
+    grid: VoxelGrid
+    limits: Limits = field(default_factory=Limits)
+    observe: bool = True
+    reach: ReachRule = reach_failure
+    steps: int = 0
+    failures: int = 0
+    end_reason: str = ""
+    seen: ObservedMap | None = None
+
+    def __post_init__(self) -> None:
+        if self.observe:
+            self.seen = ObservedMap(self.grid)
+            self._look()
+
+    @property
+    def done(self) -> bool:
+        """Whether a limit has ended the episode (sets `end_reason`)."""
+        if self.steps >= self.limits.max_steps:
+            self.end_reason = self.end_reason or "max_steps"
+        elif self.failures >= self.limits.max_failures:
+            self.end_reason = self.end_reason or "max_failures"
+        return bool(self.end_reason)
+
+    def step(self, action: str, target_id: str | None = None) -> str | None:
+        """One low-level action (counted, failed ones too); returns the failure reason or None."""
+        if self.done:
+            return "episode is over"
+        self.steps += 1
+        why = self._apply(action, target_id)
+        if why is not None:
+            self.failures += 1
+        elif self.observe:
+            self._after(action, target_id)
+        return why
+
+    def fail(self, reason: str) -> str:
+        """A subgoal that failed before any action (no instance, no path): counts as a failure."""
+        self.failures += 1
+        return reason
+
+    def _apply(self, action: str, target_id: str | None) -> str | None:
+        w = self.world
+        if action in NAVIGATION_ACTIONS:
+            nxt = step_pose(w.pose, action)
+            if action == "MoveAhead_25" and cell_of(nxt.x, nxt.z) not in w.reachable:
+                return "blocked"
+            if not MIN_HORIZON <= nxt.horizon <= MAX_HORIZON:
+                return "horizon limit"
+            w.pose = nxt
+            return None
+        if action in INTERACTIONS:
+            return interact(w, action, target_id or "", self.reach)
+        return f"unknown action {action!r}"
+
+    def _after(self, action: str, target_id: str | None) -> None:
+        assert self.seen is not None
+        if action == "PickupObject" and self.world.held:
+            self.seen.move(self.world.held, None)
+        self._look()
+
+    def _look(self) -> None:
+        """Record what the camera sees now (the shared observation model)."""
+        assert self.seen is not None
+        w = self.world
+        ids = [oid for oid in w.objects if oid not in w.removed and not w.in_hand(oid)]
+        if not ids:
+            return
+        pos = np.array([w.objects[i].position for i in ids])
+        hidden = {i for i in ids if w.hidden(i)}
+        vis = visible(w.camera(), ids, pos, hidden)
+        idx = {oid: k for k, oid in enumerate(ids)}
+        self.seen.observe(vis, [w.objects[i].object_type for i in vis], pos[[idx[i] for i in vis]])
+
+    def walk(self, actions: tuple[str, ...] | list[str]) -> bool:
+        """Execute navigation steps until done; False when the episode ended or a step failed."""
+        for a in actions:
+            if self.done or self.step(a) is not None:
+                return False
+        return True
+
+    def initial_look_around(self) -> None:
+        """HLSM's opening spin: three left turns (four views), each a counted step."""
+        for _ in look_around(self.world.pose)[1:]:
+            self.step("RotateLeft_90")

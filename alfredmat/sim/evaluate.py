@@ -1,0 +1,147 @@
+"""Closed-loop evaluation in the symbolic world: episodes.jsonl, results.json and final states.
+
+    alfredmat eval --policy expert --split unseen --alfred-root /data/alfred --out runs/eval-expert
+
+Episodes are appended to episodes.jsonl as they finish (flushed), so a rerun with the same
+configuration skips what is done. Unreadable trajectories get one stderr line and an `error` record.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+from alfredmat.alfred.layout import load_layout
+from alfredmat.alfred.splits import SPLIT_ALIASES, AlfredRoot, Episode
+from alfredmat.alfred.trajectory import Trajectory, TrajectoryError, read_trajectory
+from alfredmat.sim.episode import Limits, Runner
+from alfredmat.sim.expert import EXPERT_NAV, ExpertPolicy
+from alfredmat.sim.export import metadata, state_record
+from alfredmat.sim.goals import Targets, WrapperSets, goal_conditions
+from alfredmat.sim.loop import run_episode
+from alfredmat.sim.metrics import results
+from alfredmat.sim.policy import EpisodeContext, Policy
+from alfredmat.sim.records import RunDir
+from alfredmat.sim.setup import episode_world
+
+POLICIES = ("expert",)  # "model" arrives with the trained-model issue
+SCORABLE = ("train", "valid_seen", "valid_unseen")
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """One evaluation run.
+
+    Attributes:
+        alfred_root: an ALFRED checkout (data/json_2.1.0, data/splits/oct21.json, gen/layouts).
+        split: seen | unseen | train (or valid_seen / valid_unseen); tests_* have no plans to score.
+        out: output directory (episodes.jsonl, results.json, config.toml, states/).
+        policy: the high-level controller; only "expert" exists so far.
+        limit: evaluate only the first N episodes of the split.
+        max_subgoals: stop each episode after K subgoals (partial final states).
+        dump_states: write states/<task_id>_<repeat_idx>.json (design.md contract).
+        expert_nav: "expert" walks to the expert's dead-reckoned poses, "computed" lets the world choose.
+        limits: ALFRED's episode bounds.
+    """
+
+    alfred_root: str
+    split: str
+    out: str
+    policy: str = "expert"
+    limit: int | None = None
+    max_subgoals: int | None = None
+    dump_states: bool = False
+    expert_nav: str = "expert"
+    limits: Limits = field(default_factory=Limits)
+
+    def __post_init__(self) -> None:
+        split = SPLIT_ALIASES.get(self.split, self.split)
+        if split.startswith("tests"):
+            raise ValueError(f"EvalConfig.split={self.split!r}: test splits have no plans, nothing can be scored")
+        if split not in SCORABLE:
+            raise ValueError(f"EvalConfig.split={self.split!r}: expected seen, unseen or train")
+        object.__setattr__(self, "split", split)
+        if self.policy not in POLICIES:
+            raise ValueError(f"EvalConfig.policy={self.policy!r}: not implemented (available: {', '.join(POLICIES)})")
+        if self.expert_nav not in EXPERT_NAV:
+            raise ValueError(f"EvalConfig.expert_nav={self.expert_nav!r}: expected one of {EXPERT_NAV}")
+        if self.limit is not None and self.limit < 0:
+            raise ValueError(f"EvalConfig.limit={self.limit}: must be >= 0")
+        if self.max_subgoals is not None:
+            object.__setattr__(self, "limits", Limits(**{**asdict(self.limits), "max_subgoals": self.max_subgoals}))
+
+    def identity(self) -> dict[str, Any]:
+        """The fields a resumed run must share with the recorded one."""
+        d = asdict(self)
+        d.pop("out")
+        d.pop("limit")
+        return d
+
+
+def make_policy(cfg: EvalConfig) -> Policy:
+    """The configured policy."""
+    return ExpertPolicy(nav=cfg.expert_nav)
+
+
+@lru_cache(maxsize=16)
+def _trajectory(path: str) -> Trajectory:
+    return read_trajectory(path)
+
+
+def evaluate_episode(ar: AlfredRoot, ep: Episode, cfg: EvalConfig, states_dir: Path | None) -> dict[str, Any]:
+    """Run one episode; returns its episodes.jsonl record (TrajectoryError for an unusable file)."""
+    traj = _trajectory(str(ar.traj_path(ep.split, ep.task)))
+    if not traj.has_plan or traj.pddl is None:
+        raise TrajectoryError("no plan to evaluate")
+    if not 0 <= ep.repeat_idx < len(traj.annotations):
+        raise TrajectoryError(f"repeat_idx {ep.repeat_idx} outside {len(traj.annotations)} annotations")
+    layout = load_layout(str(ar.layouts), traj.scene_num)
+    world = episode_world(traj, layout)
+    policy = make_policy(cfg)
+    runner = Runner(world, layout.grid, cfg.limits, observe=policy.observes)
+    goal = traj.annotations[ep.repeat_idx].task_desc
+    outcomes = run_episode(runner, policy, EpisodeContext(traj.task_id, ep.repeat_idx, traj.task_type, goal, traj))
+    meta = metadata(world)
+    sets = WrapperSets(frozenset(world.heated), frozenset(world.cooled), frozenset(world.cleaned))
+    s, ts = goal_conditions(traj.task_type, Targets.from_pddl(traj.pddl), meta, sets)
+    if states_dir is not None:
+        header = {"task_id": traj.task_id, "repeat_idx": ep.repeat_idx, "task_type": traj.task_type,
+                  "pddl_params": asdict(traj.pddl)}
+        RunDir.write_json(states_dir / f"{traj.task_id}_{ep.repeat_idx}.json", state_record(world, meta, header, s, ts))
+    return {"task": ep.task, "trial": traj.task_id, "type": traj.task_type, "repeat_idx": ep.repeat_idx,
+            "goal_instr": goal, "completed_goal_conditions": s, "total_goal_conditions": ts, "success": s == ts,
+            "path_len": runner.steps, "expert_len": len(traj.low), "failures": runner.failures,
+            "end_reason": runner.end_reason, "subgoals": len(outcomes),
+            "failed_subgoals": [f"{o.subgoal.action} {o.object_id}: {o.reason}" for o in outcomes if not o.success]}
+
+
+def run(cfg: EvalConfig, progress: Callable[[int, int], Any] | None = None) -> dict[str, Any]:
+    """Evaluate the split (resuming), write results.json, return it."""
+    ar = AlfredRoot.find(cfg.alfred_root)
+    rundir = RunDir(Path(cfg.out))
+    rundir.record(cfg.identity(), asdict(cfg))
+    episodes = ar.episodes(cfg.split)[: cfg.limit] if cfg.limit is not None else ar.episodes(cfg.split)
+    done = rundir.finished()
+    todo = [e for e in episodes if (e.task, e.repeat_idx) not in done]
+    states = rundir.path / "states" if cfg.dump_states else None
+    with rundir.appender() as append:
+        for i, ep in enumerate(todo):
+            try:
+                rec = evaluate_episode(ar, ep, cfg, states)
+            except TrajectoryError as e:
+                path = ar.traj_path(ep.split, ep.task)
+                print(f"{path}: {e}", file=sys.stderr)
+                rec = {"task": ep.task, "repeat_idx": ep.repeat_idx, "error": str(e)}
+            append(rec)
+            if progress is not None:
+                progress(len(episodes) - len(todo) + i + 1, len(episodes))
+    wanted = {(e.task, e.repeat_idx) for e in episodes}
+    recs = [r for r in rundir.records() if (r["task"], r["repeat_idx"]) in wanted]
+    res = results(recs, {**asdict(cfg), "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S")})
+    RunDir.write_json(rundir.path / "results.json", res)
+    return res
