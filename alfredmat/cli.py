@@ -218,7 +218,7 @@ def train(
 @bench_app.command("train", epilog="Example: alfredmat bench train --json")
 def bench_train(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
-    repeats: int = typer.Option(3, min=1, help="Timed repetitions of the clean and fused steps (median)."),
+    repeats: int = typer.Option(5, min=1, help="Timed rounds of the clean and fused steps (median)."),
     naive_repeats: int = typer.Option(2, min=1, help="Timed repetitions of the naive step."),
     threads: int = typer.Option(0, min=0, help="torch CPU threads (0 = torch's default)."),
 ) -> None:
@@ -233,38 +233,52 @@ def bench_train(
                    f"MAT naive {r['mat_naive_ms']} ms ({r['naive_over_fused']}x fused), {r['threads']} threads")
 
 
-@app.command("eval", epilog="Examples: alfredmat eval --policy expert --split unseen --alfred-root ~/alfred "
-                             "--out runs/eval-expert | alfredmat eval --split seen --alfred-root ~/alfred "
-                             "--out runs/partial --max-subgoals 3 --dump-states")
+@app.command("eval", epilog="Examples: alfredmat eval --run runs/mat --split unseen --alfred-root ~/alfred | "
+                             "alfredmat eval --policy expert --split seen --alfred-root ~/alfred --out runs/expert "
+                             "--max-subgoals 3 --dump-states")
 def eval_(
     alfred_root: str = typer.Option(..., help="ALFRED checkout (data/json_2.1.0, data/splits, gen/layouts)."),
     split: str = typer.Option("unseen", help="seen | unseen | train (tests_* have no plans to score)."),
-    out: str = typer.Option(..., help="Output directory; a rerun with the same settings resumes."),
-    policy: str = typer.Option("expert", help="High-level controller: expert (model: not yet available)."),
+    run: Optional[str] = typer.Option(None, help="Training run directory (policy model)."),
+    checkpoint: Optional[str] = typer.Option(None, help="Checkpoint file or step directory (default: the run's last)."),
+    out: Optional[str] = typer.Option(None, help="Output directory (default RUN/eval/<split>); reruns resume."),
+    policy: str = typer.Option("model", help="model (a trained run) | expert (replay of the demonstration)."),
     limit: Optional[int] = typer.Option(None, min=0, help="Only the first N episodes of the split."),
+    sample: bool = typer.Option(False, help="Sample type and argument as the reference code does (seeded)."),
+    seed: int = typer.Option(0, help="Sampling seed."),
+    shards: Optional[str] = typer.Option(None, help="The split's shards for the teacher-forced F1."),
+    device: str = typer.Option("cpu", help="cpu | cuda."),
     max_subgoals: Optional[int] = typer.Option(None, min=0, help="Stop each episode after K subgoals."),
     dump_states: bool = typer.Option(False, help="Write final states to OUT/states/<task_id>_<repeat_idx>.json."),
     expert_nav: str = typer.Option("expert", help="expert: walk to the expert's poses | computed: world's own."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
-    """Closed-loop evaluation in the symbolic world: episodes.jsonl, results.json (SR, GC, PLW-SR, PLW-GC)."""
+    """Closed-loop evaluation in the symbolic world: episodes.jsonl, results.json (SR, GC, PLW, F1)."""
     import contextlib
+    from pathlib import Path
 
-    from alfredmat.alfred.splits import AlfredRootError
-    from alfredmat.sim.evaluate import EvalConfig, run
+    from alfredmat.alfred.splits import SPLIT_ALIASES, AlfredRootError
+    from alfredmat.sim.evaluate import EvalConfig, run as run_eval
     from alfredmat.sim.metrics import headline
     from alfredmat.sim.progress import episode_bar
     from alfredmat.sim.records import RunDirError
 
+    if out is None:
+        if policy != "model" or run is None:
+            fail("--out is required unless --policy model --run RUN is given")
+        out = str(Path(run) / "eval" / SPLIT_ALIASES.get(split, split))
     try:
-        cfg = EvalConfig(alfred_root, split, out, policy, limit, max_subgoals, dump_states, expert_nav)
+        cfg = EvalConfig(alfred_root, split, out, policy, limit, max_subgoals, dump_states, expert_nav,
+                         run=run, checkpoint=checkpoint, sample=sample, seed=seed, shards=shards, device=device)
         with episode_bar(f"eval {cfg.split}") if progress else contextlib.nullcontext() as bar:
-            res = run(cfg, bar)
-    except (ValueError, AlfredRootError, RunDirError) as e:
+            res = run_eval(cfg, bar)
+    except (ValueError, FileNotFoundError, AlfredRootError, RunDirError) as e:
         fail(str(e))
     h = headline(res)
     typer.echo(f"{h['episodes']} episodes: SR {h['SR']:.4f}, GC {h['GC']:.4f}, PLW-SR {h['PLW_SR']:.4f}, "
                f"PLW-GC {h['PLW_GC']:.4f}; {len(res['errors'])} unreadable -> {out}/results.json")
+    if res.get("per_subgoal_f1"):
+        typer.echo("teacher-forced F1: " + ", ".join(f"{k} {v:.3f}" for k, v in res["per_subgoal_f1"].items()))
 
 
 @bench_app.command("eval", epilog="Example: alfredmat bench eval --alfred-root ~/alfred --split unseen --json")
@@ -332,6 +346,24 @@ def grid(
     typer.echo(f"{len(results) - len(failed)} cells done, {len(failed)} failed" + (f": {', '.join(failed)}" if failed else ""))
     if failed:
         raise typer.Exit(1)
+
+
+@app.command(epilog="Example: alfredmat demo --out demo")
+def demo(
+    out: str = typer.Option("demo", help="Directory for the generated data, runs and report."),
+    epochs: int = typer.Option(3, min=1, help="Training epochs per model."),
+    seed: int = typer.Option(0, help="Seed of the generated data and of training."),
+) -> None:
+    """The whole job in a few minutes on a generated mini-ALFRED: synth, preprocess, train, eval, report."""
+    from alfredmat.demo import DemoConfig, run as run_demo
+
+    try:
+        res = run_demo(DemoConfig(out=out, epochs=epochs, seed=seed), log=lambda m: typer.echo(m, err=True))
+    except ValueError as e:
+        fail(str(e))
+    typer.echo(res["table"])
+    typer.echo("report: " + ", ".join(res["files"]))
+    typer.echo(f"demo finished in {res['seconds']} s")
 
 
 def main() -> None:

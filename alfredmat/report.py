@@ -127,9 +127,11 @@ def _read_results(path: Path) -> SplitOutcome:
             out.completed[key] = float(ep["completed_goal_conditions"])
             out.total[key] = float(ep["total_goal_conditions"])
             out.task_type[key] = str(ep.get("type", ""))
-    f1 = data.get("per_subgoal_f1") or {}
-    out.f1 = {k: float(v["f1"] if isinstance(v, dict) else v) for k, v in f1.items()}
-    out.f1_support = {k: int(v.get("support", 0)) for k, v in f1.items() if isinstance(v, dict)}
+    out.f1 = {k: float(v) for k, v in (data.get("per_subgoal_f1") or {}).items()}
+    f1_file = path.parent / "f1.json"
+    if f1_file.is_file():
+        per_type = json.loads(f1_file.read_text()).get("per_type", {})
+        out.f1_support = {k: int(v.get("support", 0)) for k, v in per_type.items()}
     return out
 
 
@@ -386,6 +388,36 @@ def plot_alpha(rep: Report, path: Path) -> bool:
     return True
 
 
+def plot_sr(rep: Report, path: Path) -> bool:
+    """SR of every row on each split, mean ± std over seeds (a bar chart); False if there is nothing."""
+    splits = [s for s in SPLITS if s in rep.episodes]
+    if not rep.rows or not splits:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(rep.rows) + 2), 3.8), dpi=120)
+    x = np.arange(len(rep.rows))
+    width = 0.8 / len(splits)
+    for k, split in enumerate(splits):
+        mean = [100 * r.cells[split]["SR"].mean for r in rep.rows]
+        std = [100 * r.cells[split]["SR"].std for r in rep.rows]
+        ax.bar(x + (k - (len(splits) - 1) / 2) * width, mean, width, yerr=std, capsize=3, label=_SPLIT_NAMES[split])
+    ax.set_xticks(x)
+    ax.set_xticklabels([r.condition.label for r in rep.rows], rotation=20, ha="right", fontsize=8)
+    ax.set_ylabel("SR (%)")
+    ax.set_title("Success rate (mean ± std over seeds)")
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, metadata={"Software": None})
+    plt.close(fig)
+    return True
+
+
 def write_report(run_dirs: list[str | Path], out: str | Path, formats: tuple[str, ...] = FORMATS) -> list[Path]:
     """Build and write the report; returns the files written."""
     bad = [f for f in formats if f not in FORMATS]
@@ -400,7 +432,7 @@ def write_report(run_dirs: list[str | Path], out: str | Path, formats: tuple[str
         p = out / f"report.{f}"
         p.write_text(renderers[f](rep))
         written.append(p)
-    png = out / "alpha.png"
-    if plot_alpha(rep, png):
-        written.append(png)
+    for name, plot in (("sr.png", plot_sr), ("alpha.png", plot_alpha)):
+        if plot(rep, out / name):
+            written.append(out / name)
     return written

@@ -62,3 +62,11 @@ def valid_shards(alfred_root: Path, tmp_path_factory: pytest.TempPathFactory) ->
     run(PreprocessConfig(str(alfred_root), str(out), ("valid_seen", "valid_unseen"), workers=2,
                          show_progress=False))
     return out
+
+
+@pytest.fixture(scope="session")
+def synthetic_shards(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A small random split in the shard format (alfredmat.model.synthetic), written once per session."""
+    from alfredmat.model.synthetic import write_synthetic_split
+
+    return write_synthetic_split(tmp_path_factory.mktemp("synthetic_shards") / "train", n_trajectories=12, seed=0)

@@ -22,13 +22,13 @@ def make_run(root: Path, name: str, perturb: str, alpha: int, seed: int, success
     (d / "config.toml").write_text(
         f'seed = {seed}\n[adversarial]\nperturb = "{perturb}"\nalpha = {alpha}\nadv_optimizer = "{optimizer}"\n')
     for split in ("valid_seen", "valid_unseen"):
-        res = {"successes": [], "failures": [], "per_subgoal_f1": {"PickupObject": {"f1": 0.5 + 0.1 * seed,
-                                                                                    "support": 10}}}
+        res = {"successes": [], "failures": [], "per_subgoal_f1": {"PickupObject": 0.5 + 0.1 * seed}}
         for i, ok in enumerate(successes):
             ep = {"trial": f"trial_{i:03d}", "repeat_idx": 0, "type": TYPES[i % 2],
                   "completed_goal_conditions": 2 if ok else 1, "total_goal_conditions": 2}
             res["successes" if ok else "failures"].append(ep)
         (d / "eval" / split).mkdir()
+        (d / "eval" / split / "f1.json").write_text(json.dumps({"per_type": {"PickupObject": {"f1": 0.5, "support": 10}}}))
         (d / "eval" / split / "results.json").write_text(json.dumps(res))
     return d
 
@@ -78,7 +78,7 @@ def test_report_of_copied_runs_is_identical(grid, tmp_path):
     out2 = tmp_path / "r2"
     files2 = write_report(copies, out2)
     assert [f.name for f in files1] == [f.name for f in files2]
-    assert {"report.md", "report.csv", "report.tex", "alpha.png"} <= {f.name for f in files1}
+    assert {"report.md", "report.csv", "report.tex", "alpha.png", "sr.png"} <= {f.name for f in files1}
     for a, b in zip(files1, files2):
         assert a.read_bytes() == b.read_bytes(), a.name
 

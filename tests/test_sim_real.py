@@ -162,11 +162,14 @@ def test_dumped_states_rescore_and_partial_runs(alfred_root: Path, tmp_path: Pat
     assert res["results"]["all"]["success"]["success_rate"] < 1.0
 
 
-def test_cli_refuses_tests_and_other_policies(alfred_root: Path, tmp_path: Path) -> None:
+def test_cli_refuses_tests_and_bad_policies(alfred_root: Path, tmp_path: Path) -> None:
     cli = CliRunner()
-    r = cli.invoke(app, ["eval", "--split", "tests_seen", "--alfred-root", str(alfred_root), "--out", str(tmp_path)])
+    r = cli.invoke(app, ["eval", "--policy", "expert", "--split", "tests_seen", "--alfred-root", str(alfred_root),
+                         "--out", str(tmp_path)])
     assert r.exit_code == 2 and "no plans" in r.output
     r = cli.invoke(app, ["eval", "--policy", "model", "--alfred-root", str(alfred_root), "--out", str(tmp_path)])
+    assert r.exit_code == 2 and "needs --run" in r.output
+    r = cli.invoke(app, ["eval", "--policy", "oracle", "--alfred-root", str(alfred_root), "--out", str(tmp_path)])
     assert r.exit_code == 2 and "not implemented" in r.output
 
 

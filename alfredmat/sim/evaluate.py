@@ -29,7 +29,7 @@ from alfredmat.sim.policy import EpisodeContext, Policy
 from alfredmat.sim.records import RunDir
 from alfredmat.sim.setup import episode_world
 
-POLICIES = ("expert",)  # "model" arrives with the trained-model issue
+POLICIES = ("expert", "model")
 SCORABLE = ("train", "valid_seen", "valid_unseen")
 
 
@@ -41,7 +41,14 @@ class EvalConfig:
         alfred_root: an ALFRED checkout (data/json_2.1.0, data/splits/oct21.json, gen/layouts).
         split: seen | unseen | train (or valid_seen / valid_unseen); tests_* have no plans to score.
         out: output directory (episodes.jsonl, results.json, config.toml, states/).
-        policy: the high-level controller; only "expert" exists so far.
+        policy: the high-level controller: "expert" (replay) or "model" (a trained run).
+        run: the training run directory (policy "model").
+        checkpoint: a checkpoint file or step directory; default: the run's last checkpoint.
+        sample: sample type and argument as the reference code does (seeded), instead of argmax.
+        seed: the sampling seed.
+        shards: the split's shard directory for the teacher-forced F1; default: next to the run's
+            training shards.
+        device: where the model runs (cpu | cuda).
         limit: evaluate only the first N episodes of the split.
         max_subgoals: stop each episode after K subgoals (partial final states).
         dump_states: write states/<task_id>_<repeat_idx>.json (design.md contract).
@@ -58,6 +65,12 @@ class EvalConfig:
     dump_states: bool = False
     expert_nav: str = "expert"
     limits: Limits = field(default_factory=Limits)
+    run: str | None = None
+    checkpoint: str | None = None
+    sample: bool = False
+    seed: int = 0
+    shards: str | None = None
+    device: str = "cpu"
 
     def __post_init__(self) -> None:
         split = SPLIT_ALIASES.get(self.split, self.split)
@@ -68,6 +81,8 @@ class EvalConfig:
         object.__setattr__(self, "split", split)
         if self.policy not in POLICIES:
             raise ValueError(f"EvalConfig.policy={self.policy!r}: not implemented (available: {', '.join(POLICIES)})")
+        if self.policy == "model" and not (self.run or self.checkpoint):
+            raise ValueError("EvalConfig.run: --policy model needs --run RUN (or --checkpoint PATH)")
         if self.expert_nav not in EXPERT_NAV:
             raise ValueError(f"EvalConfig.expert_nav={self.expert_nav!r}: expected one of {EXPERT_NAV}")
         if self.limit is not None and self.limit < 0:
@@ -84,8 +99,20 @@ class EvalConfig:
 
 
 def make_policy(cfg: EvalConfig) -> Policy:
-    """The configured policy."""
+    """The configured policy (a model is loaded once per process)."""
+    if cfg.policy == "model":
+        from alfredmat.evaluate.model_policy import ModelPolicy
+
+        predictor = _predictor(cfg.checkpoint or cfg.run, cfg.device)
+        return ModelPolicy(predictor, str(AlfredRoot.find(cfg.alfred_root).layouts), cfg.sample, cfg.seed)
     return ExpertPolicy(nav=cfg.expert_nav)
+
+
+@lru_cache(maxsize=2)
+def _predictor(path: str, device: str):
+    from alfredmat.train import load_predictor
+
+    return load_predictor(path, device)
 
 
 @lru_cache(maxsize=16)
@@ -143,5 +170,38 @@ def run(cfg: EvalConfig, progress: Callable[[int, int], Any] | None = None) -> d
     wanted = {(e.task, e.repeat_idx) for e in episodes}
     recs = [r for r in rundir.records() if (r["task"], r["repeat_idx"]) in wanted]
     res = results(recs, {**asdict(cfg), "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S")})
+    if cfg.policy == "model":
+        res.update(_teacher_forced(cfg, rundir.path))
     RunDir.write_json(rundir.path / "results.json", res)
     return res
+
+
+def shards_for(cfg: EvalConfig) -> Path | None:
+    """The split's shard directory: --shards, else the sibling of the run's training shards."""
+    if cfg.shards:
+        return Path(cfg.shards)
+    import tomllib
+
+    run_cfg = Path(cfg.run or "") / "config.toml"
+    if not run_cfg.is_file():
+        return None
+    train_dir = tomllib.loads(run_cfg.read_text()).get("data", {}).get("shards", "")
+    cand = Path(train_dir).parent / cfg.split if train_dir else None
+    return cand if cand is not None and (cand / "manifest.json").is_file() else None
+
+
+def _teacher_forced(cfg: EvalConfig, out: Path) -> dict[str, Any]:
+    """Per-subgoal F1 (results.json contract) and the full teacher-forced figures (f1.json)."""
+    from alfredmat.evaluate.teacher_forced import teacher_forced
+
+    shards = shards_for(cfg)
+    if shards is None:
+        print(f"alfredmat: no {cfg.split} shards found (pass --shards); per_subgoal_f1 left empty", file=sys.stderr)
+        return {"per_subgoal_f1": None}
+    tf = teacher_forced(_predictor(cfg.checkpoint or cfg.run, cfg.device), str(shards),
+                        limit_episodes=cfg.limit or None, show_progress=False)
+    RunDir.write_json(out / "f1.json", {"shards": str(shards), **tf.to_dict()})
+    return {"per_subgoal_f1": {t: s.f1 for t, s in tf.per_type.items()},
+            "teacher_forced": {"type_accuracy": tf.type_accuracy, "argument_accuracy": tf.argument_accuracy,
+                               "mask_instance_accuracy": tf.mask_instance_accuracy, "steps": tf.steps,
+                               "episodes": tf.episodes}}

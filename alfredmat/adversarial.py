@@ -1,0 +1,361 @@
+"""Adversarial training of the subgoal model: perturbation updates (mat, villa, reference) and the step.
+
+`adversarial_step(model, batch, cfg)` is a pure function of its inputs apart from accumulating
+parameter gradients (`.grad`); the caller owns the optimiser. Perturbations δ_l, δ_g, δ_s are
+(N, 128) tensors, one row per subgoal step, added to φ_l, φ_g, φ_s (hlsm-mat.md §2-§4):
+
+* `mat`, `villa` (the paper): L = L_cln + (1/α) Σ_{t=1..α} (L_at(δ_t) + λ·symKL(f(x), f(x+δ_t))),
+  δ_0 = 0, each δ_t one update from δ_{t-1} using ∇_δ CE at δ_{t-1} (so α updates, α+1 head passes,
+  the first of which is the clean one). Norms and the ε-ball are per episode (Frobenius norm of the
+  episode's (T, 128) block), which for the paper's batch of one episode is exactly its formula.
+* `reference` (the public code): α passes at δ_0 = 0, δ_1, …, δ_{α-1}; each back-propagates
+  (CE + λ·KL_mean)/α; KL against the detached first pass; the update of §3.
+
+`impl="fused"` runs the encoders once and only the heads per pass, accumulating gradients on detached
+encoder outputs and back-propagating them through the encoders once at the end; `impl="naive"` re-runs
+the whole model per pass. With dropout off both give the same parameter gradients.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import torch
+
+from alfredmat.model.data import Batch
+from alfredmat.model.subgoal import MODALITIES, Outputs, SubgoalModel, episode_mean, task_loss
+
+OPTIMIZERS = ("mat", "villa", "reference")
+IMPLS = ("fused", "naive")
+Deltas = dict[str, torch.Tensor]
+
+
+def parse_perturb(text: str) -> tuple[str, ...]:
+    """'l,g,s' / 'lgs' / 'l' / 'none' → ('l', 'g', 's') etc.; unknown letters raise ValueError."""
+    text = text.strip().lower()
+    if text in ("none", ""):
+        return ()
+    letters = [c for c in text.replace(",", "").replace(" ", "")]
+    bad = sorted(set(letters) - set(MODALITIES))
+    if bad:
+        raise ValueError(f"unknown perturbation {''.join(bad)!r} in {text!r}: use any of l, g, s (e.g. l,g,s) or none")
+    return tuple(m for m in MODALITIES if m in letters)
+
+
+@dataclass(frozen=True)
+class AdversarialConfig:
+    """Perturbation settings; defaults are the paper's Table 1 (ε is ours: the paper gives none).
+
+    Attributes:
+        perturb: which embeddings get a perturbation (subset of l, g, s, or a string such as "l,g,s" or
+            "none"); empty = HLSM baseline.
+        alpha: adversarial updates per step (mat/villa) or passes (reference).
+        optimizer: mat | villa | reference (see module docstring).
+        eta: perturbation step size η.
+        rho1, rho2: first/second moment decay rates (mat).
+        epsilon: radius of the per-episode Frobenius ε-ball (mat, villa).
+        eps_num: the small constant inside √(v̂ + ε) of the mat update.
+        kl_weight: λ of the symmetric KL term.
+        literal_step: use the paper's literal δ + Δ/‖Δ‖_F (unit step, η cancels) instead of η·Δ/‖Δ‖_F.
+        impl: fused (encoders once per step) | naive (whole model per pass).
+    """
+
+    perturb: tuple[str, ...] = MODALITIES
+    alpha: int = 7
+    optimizer: str = "mat"
+    eta: float = 1e-3
+    rho1: float = 0.9
+    rho2: float = 0.999
+    epsilon: float = 1.0
+    eps_num: float = 1e-8
+    kl_weight: float = 1.5
+    literal_step: bool = False
+    impl: str = "fused"
+
+    def __post_init__(self) -> None:
+        perturb = parse_perturb(self.perturb) if isinstance(self.perturb, str) else tuple(self.perturb)
+        object.__setattr__(self, "perturb", perturb)
+        bad = set(self.perturb) - set(MODALITIES)
+        checks = [
+            (not bad, f"perturb has unknown letters {sorted(bad)} (use l, g, s)"),
+            (self.alpha >= 1, f"alpha must be >= 1, got {self.alpha}"),
+            (self.optimizer in OPTIMIZERS, f"optimizer must be one of {OPTIMIZERS}, got {self.optimizer!r}"),
+            (self.impl in IMPLS, f"impl must be one of {IMPLS}, got {self.impl!r}"),
+            (self.eta > 0 and self.epsilon > 0, f"eta and epsilon must be > 0, got {self.eta}, {self.epsilon}"),
+            (0 <= self.rho1 < 1 and 0 <= self.rho2 < 1, f"rho1, rho2 must be in [0, 1), got {self.rho1}, {self.rho2}"),
+            (self.kl_weight >= 0 and self.eps_num > 0, "kl_weight must be >= 0 and eps_num > 0"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(f"AdversarialConfig: {message}")
+
+    @property
+    def enabled(self) -> bool:
+        """False for the HLSM baseline (no perturbation)."""
+        return bool(self.perturb)
+
+    def to_dict(self) -> dict:
+        """Plain dict (perturb as a list)."""
+        d = asdict(self)
+        d["perturb"] = list(self.perturb)
+        return d
+
+
+# --- per-episode norms -----------------------------------------------------------------------------
+def episode_norm(x: torch.Tensor, episode_of: torch.Tensor, num_episodes: int) -> torch.Tensor:
+    """(N, D) → (N, 1): the Frobenius norm of each row's episode block."""
+    sq = torch.zeros(num_episodes, dtype=x.dtype, device=x.device).index_add_(0, episode_of, x.pow(2).sum(-1))
+    return sq.sqrt()[episode_of].unsqueeze(-1)
+
+
+def project(delta: torch.Tensor, epsilon: float, episode_of: torch.Tensor, num_episodes: int) -> torch.Tensor:
+    """Π onto the ε-ball, per episode: rescale blocks whose Frobenius norm exceeds ε."""
+    norm = episode_norm(delta, episode_of, num_episodes)
+    return delta * torch.clamp(epsilon / norm.clamp_min(1e-30), max=1.0)
+
+
+# --- update rules (pure) -----------------------------------------------------------------------------
+@dataclass
+class Moments:
+    """Running first/second moments and the number t of updates made so far."""
+
+    m: torch.Tensor
+    v: torch.Tensor
+    t: int = 0
+
+
+def mat_update(delta: torch.Tensor, grad: torch.Tensor, mom: Moments, cfg: AdversarialConfig,
+               episode_of: torch.Tensor, num_episodes: int) -> tuple[torch.Tensor, Moments]:
+    """The paper's MAT update: moments, bias correction, m̂/√(v̂+ε), normalised step, projection."""
+    t = mom.t + 1
+    m = cfg.rho1 * mom.m + (1 - cfg.rho1) * grad
+    v = cfg.rho2 * mom.v + (1 - cfg.rho2) * grad.pow(2)
+    m_hat, v_hat = m / (1 - cfg.rho1 ** t), v / (1 - cfg.rho2 ** t)
+    step = cfg.eta * m_hat / torch.sqrt(v_hat + cfg.eps_num)
+    direction = step / episode_norm(step, episode_of, num_episodes).clamp_min(1e-30)
+    scale = 1.0 if cfg.literal_step else cfg.eta
+    return project(delta + scale * direction, cfg.epsilon, episode_of, num_episodes), Moments(m, v, t)
+
+
+def villa_update(delta: torch.Tensor, grad: torch.Tensor, cfg: AdversarialConfig,
+                 episode_of: torch.Tensor, num_episodes: int) -> torch.Tensor:
+    """VILLA's update: normalised gradient ascent δ ← Π(δ + η g/‖g‖_F) (unit step with literal_step)."""
+    direction = grad / episode_norm(grad, episode_of, num_episodes).clamp_min(1e-30)
+    scale = 1.0 if cfg.literal_step else cfg.eta
+    return project(delta + scale * direction, cfg.epsilon, episode_of, num_episodes)
+
+
+def reference_update(delta: torch.Tensor, grad: torch.Tensor, mom: Moments, cfg: AdversarialConfig
+                     ) -> tuple[torch.Tensor, Moments]:
+    """The public code's rule (hlsm-mat.md §3), bugs included.
+
+    Row-normalised gradient, both decays `rho1`, bias-corrected values written back into the buffers
+    (so the correction compounds), step η·m̂/‖v̂_row‖₂ (a scalar per row), no projection.
+    """
+    t = mom.t + 1
+    g = grad / grad.norm(dim=-1, keepdim=True).clamp_min(1e-30)
+    m = (cfg.rho1 * mom.m + (1 - cfg.rho1) * g) / (1 - cfg.rho1 ** t)
+    v = (cfg.rho1 * mom.v + (1 - cfg.rho1) * g.pow(2)) / (1 - cfg.rho1 ** t)
+    step = cfg.eta * m / v.norm(dim=-1, keepdim=True).clamp_min(1e-30)
+    return delta + step, Moments(m, v, t)
+
+
+class Perturbation:
+    """δ for each perturbed modality and its optimiser state; `update` applies the configured rule."""
+
+    def __init__(self, cfg: AdversarialConfig, hidden: int, batch: Batch) -> None:
+        self.cfg, self.batch = cfg, batch
+        rows, device = batch.episode_of.shape[0], batch.episode_of.device
+        self.deltas = {k: torch.zeros(rows, hidden, device=device) for k in cfg.perturb}
+        self.moments = {k: Moments(torch.zeros_like(d), torch.zeros_like(d)) for k, d in self.deltas.items()}
+
+    def update(self, grads: Deltas) -> None:
+        """One update of every δ from its gradient."""
+        seg, e = self.batch.episode_of, self.batch.num_episodes
+        for k in self.cfg.perturb:
+            d, g = self.deltas[k], grads[k].float()
+            if self.cfg.optimizer == "mat":
+                self.deltas[k], self.moments[k] = mat_update(d, g, self.moments[k], self.cfg, seg, e)
+            elif self.cfg.optimizer == "villa":
+                self.deltas[k] = villa_update(d, g, self.cfg, seg, e)
+            else:
+                self.deltas[k], self.moments[k] = reference_update(d, g, self.moments[k], self.cfg)
+
+    def leaves(self) -> Deltas:
+        """Fresh leaf copies of the current δ that collect ∇_δ on backward."""
+        return {k: d.detach().clone().requires_grad_(True) for k, d in self.deltas.items()}
+
+
+# --- KL terms ------------------------------------------------------------------------------------------
+def _sym_kl(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Elementwise terms of KL(p‖q) + KL(q‖p) = Σ (p − q)(log p − log q) for logits a, b (softmax on -1)."""
+    la, lb = torch.log_softmax(a.float(), -1), torch.log_softmax(b.float(), -1)
+    return (la.exp() - lb.exp()) * (la - lb)
+
+
+def paper_kl(clean: Outputs, adv: Outputs, batch: Batch) -> torch.Tensor:
+    """(E,) symmetric KL of type, p(arg | GT type) and (where a mask label exists) mask distributions."""
+    rows = torch.arange(batch.type_target.shape[0], device=batch.type_target.device)
+    per_step = (_sym_kl(clean.type_logits, adv.type_logits).sum(-1)
+                + _sym_kl(clean.arg_logits[rows, batch.type_target], adv.arg_logits[rows, batch.type_target]).sum(-1)
+                + _sym_kl(clean.mask_logits, adv.mask_logits).sum(-1) * batch.has_mask)
+    return episode_mean(per_step, batch)
+
+
+def reference_kl(clean: Outputs, adv: Outputs, batch: Batch) -> torch.Tensor:
+    """(E,) the code's KL: type, whole type×arg table and mask, each averaged over its elements."""
+    per_step = (_sym_kl(clean.type_logits, adv.type_logits).mean(-1)
+                + _sym_kl(clean.arg_logits, adv.arg_logits).mean((-2, -1))
+                + _sym_kl(clean.mask_logits, adv.mask_logits).mean(-1))
+    return episode_mean(per_step, batch)
+
+
+# --- the step ---------------------------------------------------------------------------------------------
+@dataclass
+class StepResult:
+    """Scalar diagnostics of one step (the gradients are in the parameters' .grad)."""
+
+    loss: float  # the objective that was back-propagated
+    clean: float
+    type: float
+    arg: float
+    mask: float
+    adv: float = 0.0  # mean perturbed CE over the passes
+    kl: float = 0.0  # mean KL over the passes
+
+
+def _detached(out: Outputs, requires_grad: bool) -> Outputs:
+    """Outputs cut from the graph (optionally as leaves that collect the KL gradient)."""
+    return Outputs(*(t.detach().requires_grad_(requires_grad) for t in (out.type_logits, out.arg_logits,
+                                                                          out.mask_logits)))
+
+
+def _result(clean_terms, loss: float, adv: list[float], kl: list[float]) -> StepResult:
+    """Collect floats for logging."""
+    mean = lambda xs: sum(xs) / len(xs) if xs else 0.0
+    return StepResult(loss, clean_terms.total.item(), clean_terms.type.mean().item(), clean_terms.arg.mean().item(),
+                      clean_terms.mask.mean().item(), mean(adv), mean(kl))
+
+
+def _paper_passes(forward: Callable[[Deltas], Outputs], batch: Batch, cfg: AdversarialConfig,
+                  hidden: int) -> tuple[StepResult, Outputs, Outputs, torch.Tensor]:
+    """mat/villa: clean pass, then α updates each followed by a perturbed pass; all backwards done.
+
+    Returns the diagnostics, the clean outputs (with graph), their KL-gradient leaves and the clean
+    loss: the caller back-propagates L_cln and the accumulated KL gradient through the clean graph in
+    one backward (`_push_clean`).
+    """
+    pert = Perturbation(cfg, hidden, batch)
+    zero = pert.leaves()
+    clean = forward(zero)
+    clean_terms = task_loss(clean, batch)
+    grads = dict(zip(zero, torch.autograd.grad(clean_terms.per_episode.sum(), list(zero.values()),
+                                               retain_graph=True)))  # ∇_δ Σ_episodes CE at δ = 0
+    clean_ref = _detached(clean, requires_grad=True)
+    total, adv_log, kl_log = clean_terms.total.item(), [], []
+    for t in range(1, cfg.alpha + 1):
+        pert.update(grads)
+        deltas = pert.leaves()
+        adv = forward(deltas)
+        adv_terms, kl = task_loss(adv, batch), paper_kl(clean_ref, adv, batch)
+        if t < cfg.alpha:
+            grads = dict(zip(deltas, torch.autograd.grad(adv_terms.per_episode.sum(), list(deltas.values()),
+                                                         retain_graph=True)))
+        objective = (adv_terms.total + cfg.kl_weight * kl.mean()) / cfg.alpha
+        objective.backward()
+        total += objective.item()
+        adv_log.append(adv_terms.total.item()), kl_log.append(kl.mean().item())
+    return _result(clean_terms, total, adv_log, kl_log), clean, clean_ref, clean_terms.total
+
+
+def _reference_passes(forward: Callable[[Deltas], Outputs], batch: Batch, cfg: AdversarialConfig,
+                      hidden: int) -> StepResult:
+    """reference: α passes from δ = 0, each back-propagating (CE + λ KL)/α, α−1 updates in between."""
+    pert = Perturbation(cfg, hidden, batch)
+    clean_ref, clean_terms, total, adv_log, kl_log = None, None, 0.0, [], []
+    for t in range(cfg.alpha):
+        deltas = pert.leaves()
+        out = forward(deltas)
+        terms = task_loss(out, batch)
+        if clean_ref is None:
+            clean_ref, clean_terms = _detached(out, requires_grad=False), terms
+        kl = reference_kl(clean_ref, out, batch)
+        objective = (terms.total + cfg.kl_weight * kl.mean()) / cfg.alpha
+        objective.backward()
+        total += objective.item()
+        adv_log.append(terms.total.item()), kl_log.append(kl.mean().item())
+        if t < cfg.alpha - 1:
+            pert.update({k: d.grad for k, d in deltas.items()})
+    return _result(clean_terms, total, adv_log, kl_log)
+
+
+def _push_clean(clean: Outputs, clean_ref: Outputs, clean_loss: torch.Tensor) -> None:
+    """One backward through the clean graph: L_cln plus the KL gradient accumulated on the clean outputs."""
+    pairs = [(o, r.grad) for o, r in zip((clean.type_logits, clean.arg_logits, clean.mask_logits),
+                                         (clean_ref.type_logits, clean_ref.arg_logits, clean_ref.mask_logits))
+             if r.grad is not None]
+    torch.autograd.backward([clean_loss] + [p[0] for p in pairs], [None] + [p[1] for p in pairs])
+
+
+def _autocast(batch: Batch, dtype: torch.dtype | None):
+    """Autocast context for forward passes (bf16 on CUDA), or a no-op."""
+    if dtype is None:
+        return contextlib.nullcontext()
+    return torch.autocast(device_type=batch.input_ids.device.type, dtype=dtype)
+
+
+def _with_deltas(emb: Deltas, deltas: Deltas) -> Deltas:
+    """emb + δ for the perturbed modalities."""
+    return {k: v + deltas[k] if k in deltas else v for k, v in emb.items()}
+
+
+def _fused_step(model: SubgoalModel, batch: Batch, cfg: AdversarialConfig, amp: torch.dtype | None) -> StepResult:
+    """Encoders once; heads per pass on detached encoder outputs; one backward through the encoders."""
+    with _autocast(batch, amp):
+        enc = model.encode(batch)
+    leaves = {k: v.detach().float().requires_grad_(True) for k, v in enc.items()}
+
+    def forward(deltas: Deltas) -> Outputs:
+        with _autocast(batch, amp):
+            return model.heads(_with_deltas(leaves, deltas), batch)
+
+    if cfg.optimizer == "reference":
+        result = _reference_passes(forward, batch, cfg, model.cfg.hidden)
+    else:
+        result, *clean = _paper_passes(forward, batch, cfg, model.cfg.hidden)
+        _push_clean(*clean)
+    pairs = [(enc[k], leaves[k].grad) for k in enc if leaves[k].grad is not None and enc[k].requires_grad]
+    torch.autograd.backward([p[0] for p in pairs], [p[1].to(p[0].dtype) for p in pairs])
+    return result
+
+
+def _naive_step(model: SubgoalModel, batch: Batch, cfg: AdversarialConfig, amp: torch.dtype | None) -> StepResult:
+    """The whole model, language model included, re-run for every pass (the reference's cost)."""
+    def forward(deltas: Deltas) -> Outputs:
+        with _autocast(batch, amp):
+            return model(batch, deltas)
+
+    if cfg.optimizer == "reference":
+        return _reference_passes(forward, batch, cfg, model.cfg.hidden)
+    result, *clean = _paper_passes(forward, batch, cfg, model.cfg.hidden)
+    _push_clean(*clean)
+    return result
+
+
+def clean_step(model: SubgoalModel, batch: Batch, amp: torch.dtype | None = None) -> StepResult:
+    """HLSM baseline: task loss, one backward."""
+    with _autocast(batch, amp):
+        out = model(batch)
+    terms = task_loss(out, batch)
+    terms.total.backward()
+    return _result(terms, terms.total.item(), [], [])
+
+
+def adversarial_step(model: SubgoalModel, batch: Batch, cfg: AdversarialConfig,
+                     amp: torch.dtype | None = None) -> StepResult:
+    """Accumulate the gradients of one training step into the parameters' .grad; returns diagnostics."""
+    if not cfg.enabled:
+        return clean_step(model, batch, amp)
+    return (_fused_step if cfg.impl == "fused" else _naive_step)(model, batch, cfg, amp)

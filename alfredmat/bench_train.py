@@ -1,0 +1,116 @@
+"""`alfredmat bench train`: the cost of a MAT step against a clean step, measured in one run.
+
+    alfredmat bench train --json
+
+Times a full training step as `alfredmat train` runs it (zero_grad, the passes, fused Adam step) on one 10-subgoal episode
+with a BERT-base-sized language model (random weights from `BertConfig()` defaults; nothing is
+downloaded), for the clean HLSM step, MAT α=7 with the fused implementation and MAT α=7 naive.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from transformers import AutoModel, BertConfig
+
+from alfredmat.adversarial import AdversarialConfig, adversarial_step
+from alfredmat.alfred.vocab import NUM_CLASSES
+from alfredmat.model import Batch, Collator, EpisodeSample, ModelConfig, SubgoalModel
+from alfredmat.model.features import NUM_BEV_CHANNELS, NUM_CELLS, NUM_TYPES
+from alfredmat.train import OptimConfig, make_optimizer
+
+
+@dataclass(frozen=True)
+class BenchTrainConfig:
+    """Settings of the benchmark.
+
+    Attributes:
+        steps: subgoal steps in the episode.
+        tokens: instruction length in tokens (the model pads to 50).
+        repeats: timed rounds of the clean and fused steps (medians reported; one untimed warm-up each).
+        naive_repeats: repetitions of the (slow) naive variant.
+        alpha: adversarial steps.
+        threads: torch CPU threads (0 = torch's default).
+        seed: seed of the random weights and inputs.
+    """
+
+    steps: int = 10
+    tokens: int = 50
+    repeats: int = 5
+    naive_repeats: int = 2
+    alpha: int = 7
+    threads: int = 0
+    seed: int = 0
+
+
+class _IdsTokenizer:
+    """A stand-in tokenizer that returns fixed random ids, so no vocabulary is needed."""
+
+    def __init__(self, tokens: int, vocab: int, rng: np.random.Generator) -> None:
+        self.ids = torch.from_numpy(rng.integers(1000, vocab, size=tokens))
+
+    def __call__(self, texts, **_) -> dict[str, torch.Tensor]:
+        ids = self.ids.expand(len(texts), -1).clone()
+        return {"input_ids": ids, "attention_mask": torch.ones_like(ids)}
+
+
+def synthetic_batch(cfg: BenchTrainConfig) -> Batch:
+    """One random but well-formed episode of `cfg.steps` subgoals."""
+    rng = np.random.default_rng(cfg.seed)
+    t = cfg.steps
+    target = np.zeros((t, NUM_CELLS), dtype=np.float32)
+    target[np.arange(t), rng.integers(0, NUM_CELLS, size=t)] = 1.0
+    sample = EpisodeSample(
+        text="bench", types=rng.integers(0, NUM_TYPES, size=t), args=rng.integers(1, NUM_CLASSES, size=t),
+        state=(rng.random((t, 2 * NUM_CLASSES)) < 0.1).astype(np.float32),
+        bev=rng.random((t, NUM_BEV_CHANNELS, NUM_CELLS)) < 0.05, mask_target=target,
+        has_mask=np.ones(t, dtype=np.float32))
+    return Collator(_IdsTokenizer(cfg.tokens, BertConfig().vocab_size, rng))([sample])
+
+
+def _timed_step(model: SubgoalModel, batch: Batch, adv: AdversarialConfig, opt: torch.optim.Optimizer) -> float:
+    """Wall time in ms of one full training step, as train.train_step does it."""
+    start = time.perf_counter()
+    opt.zero_grad(set_to_none=False)
+    adversarial_step(model, batch, adv)
+    opt.step()
+    return (time.perf_counter() - start) * 1000
+
+
+def _measure(model: SubgoalModel, batch: Batch, variants: dict[str, AdversarialConfig], rounds: dict[str, int]
+             ) -> dict[str, list[float]]:
+    """Interleaved rounds (so background load hits every variant alike) after one untimed warm-up each."""
+    opt = make_optimizer(model, OptimConfig())
+    times: dict[str, list[float]] = {k: [] for k in variants}
+    for name, adv in variants.items():
+        _timed_step(model, batch, adv, opt)
+    for r in range(max(rounds.values())):
+        for name, adv in variants.items():
+            if r < rounds[name]:
+                times[name].append(_timed_step(model, batch, adv, opt))
+    return times
+
+
+def run(cfg: BenchTrainConfig) -> dict:
+    """Measure the three variants; returns the figures (ms) and their ratios."""
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    model = SubgoalModel(ModelConfig(), AutoModel.from_config(BertConfig())).train()
+    batch = synthetic_batch(cfg)
+    variants = {"clean": AdversarialConfig(perturb=()), "mat_fused": AdversarialConfig(alpha=cfg.alpha),
+                "mat_naive": AdversarialConfig(alpha=cfg.alpha, impl="naive")}
+    times = _measure(model, batch, variants, {"clean": cfg.repeats, "mat_fused": cfg.repeats,
+                                              "mat_naive": cfg.naive_repeats})
+    med = {k: statistics.median(v) for k, v in times.items()}
+    return {**{f"{k}_ms": round(v, 1) for k, v in med.items()},
+            **{f"{k}_min_ms": round(min(v), 1) for k, v in times.items()},
+            "fused_over_clean": round(med["mat_fused"] / med["clean"], 3),
+            "naive_over_fused": round(med["mat_naive"] / med["mat_fused"], 3),
+            "lm_parameters": sum(p.numel() for p in model.lm_parameters()),
+            "other_parameters": sum(p.numel() for p in model.other_parameters()),
+            "threads": torch.get_num_threads(), "device": "cpu", "config": asdict(cfg)}

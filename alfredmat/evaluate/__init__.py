@@ -1,0 +1,1 @@
+"""Evaluating a trained controller: the closed-loop model policy and teacher-forced metrics."""

@@ -1,0 +1,59 @@
+"""Shape settings of the subgoal model (everything but the language model, which has its own config)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+from alfredmat.alfred.vocab import NUM_CLASSES
+from alfredmat.model.features import NUM_BEV_CHANNELS, NUM_TYPES
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """HLSM high-level controller sizes (hlsm-mat.md §1); defaults are the paper's.
+
+    Attributes:
+        hidden: width of φ_l, φ_g, φ_s and of every layer outside the language model.
+        num_types: subgoal types (7 interactions + Stop).
+        num_classes: argument classes, index 0 = none.
+        history_layers / history_heads / history_ff: the subgoal-history transformer.
+        dropout: dropout of the history transformer (the heads have none, so adversarial passes agree).
+        unet_channels: LingUNet width on the way down; unet_up_channels on the way up.
+        bev_channels: mask-head input channels (affordances, past masks, proposal).
+        max_text_len: instruction length in tokens after truncation.
+        lm_frozen: keep the language model fixed and cache its CLS outputs.
+    """
+
+    hidden: int = 128
+    num_types: int = NUM_TYPES
+    num_classes: int = NUM_CLASSES
+    history_layers: int = 2
+    history_heads: int = 8
+    history_ff: int = 128
+    dropout: float = 0.1
+    unet_channels: int = 32
+    unet_up_channels: int = 16
+    bev_channels: int = NUM_BEV_CHANNELS
+    max_text_len: int = 50
+    lm_frozen: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("hidden", "history_layers", "history_heads", "unet_channels", "unet_up_channels"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"ModelConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.hidden % self.history_heads:
+            raise ValueError(f"ModelConfig.hidden={self.hidden} must be divisible by history_heads={self.history_heads}")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"ModelConfig.dropout must be in [0, 1), got {self.dropout}")
+
+    def to_dict(self) -> dict:
+        """Plain dict (for checkpoints and config.toml)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> ModelConfig:
+        """Inverse of to_dict; unknown keys are an error so a foreign checkpoint cannot load silently."""
+        unknown = set(data) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ValueError(f"unknown ModelConfig keys: {sorted(unknown)}")
+        return cls(**data)

@@ -1,0 +1,164 @@
+"""The language encoder and the three ways to get a language model: hub name, local path, `tiny`.
+
+Nothing is ever downloaded: a hub name resolves only through the local transformers cache. `tiny`
+learns a WordPiece vocabulary from the training instructions and builds a small random BERT, which is
+what CPU runs and tests use. Tokenizers and LM configs serialise to plain strings and dicts, so a
+checkpoint loaded with `weights_only=True` rebuilds the whole model.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from torch import nn
+from transformers import AutoConfig, AutoModel, AutoTokenizer, BertConfig, PreTrainedTokenizerFast
+
+SPECIAL_TOKENS = ("[PAD]", "[UNK]", "[CLS]", "[SEP]", "[MASK]")
+
+
+class LanguageModelError(ValueError):
+    """The requested language model is not available offline."""
+
+
+@dataclass(frozen=True)
+class TinyLMConfig:
+    """Size of the `--lm tiny` BERT and its tokenizer."""
+
+    vocab_size: int = 2000
+    hidden: int = 128
+    layers: int = 2
+    heads: int = 2
+    intermediate: int = 256
+    max_positions: int = 64
+    dropout: float = 0.1
+
+
+def train_wordpiece(texts: Iterable[str], vocab_size: int) -> PreTrainedTokenizerFast:
+    """A lower-casing BERT-style WordPiece tokenizer whose vocabulary is learnt from `texts`.
+
+    Vocabulary: the special tokens, every character seen (word-initial and `##` continuation), then whole
+    words by decreasing frequency (ties alphabetical) up to `vocab_size`; rarer words split into pieces.
+    Built deterministically here because the `tokenizers` WordPiece trainer is not (its token ids vary
+    from run to run), which would break reproducible runs and exact resume.
+    """
+    from tokenizers import Tokenizer, models, normalizers, pre_tokenizers, processors
+
+    normalizer, pre = normalizers.BertNormalizer(lowercase=True), pre_tokenizers.BertPreTokenizer()
+    counts: Counter[str] = Counter()
+    for text in texts:
+        counts.update(w for w, _ in pre.pre_tokenize_str(normalizer.normalize_str(text)))
+    chars = sorted({c for w in counts for c in w})
+    vocab = list(SPECIAL_TOKENS) + chars + ["##" + c for c in chars]
+    words = sorted((w for w in counts if len(w) > 1), key=lambda w: (-counts[w], w))
+    vocab += words[: max(0, vocab_size - len(vocab))]
+    tok = Tokenizer(models.WordPiece({t: i for i, t in enumerate(vocab)}, unk_token="[UNK]"))
+    tok.normalizer, tok.pre_tokenizer = normalizer, pre
+    cls, sep = tok.token_to_id("[CLS]"), tok.token_to_id("[SEP]")
+    tok.post_processor = processors.TemplateProcessing(single="[CLS] $A [SEP]", pair="[CLS] $A [SEP] $B:1 [SEP]:1",
+                                                       special_tokens=[("[CLS]", cls), ("[SEP]", sep)])
+    return _wrap(tok)
+
+
+def _wrap(tok) -> PreTrainedTokenizerFast:
+    """A transformers fast tokenizer around a `tokenizers.Tokenizer` with BERT's special tokens."""
+    return PreTrainedTokenizerFast(tokenizer_object=tok, pad_token="[PAD]", unk_token="[UNK]", cls_token="[CLS]",
+                                   sep_token="[SEP]", mask_token="[MASK]")
+
+
+def build_tiny_lm(texts: Iterable[str], cfg: TinyLMConfig = TinyLMConfig()) -> tuple[nn.Module, PreTrainedTokenizerFast]:
+    """Small random BERT + WordPiece tokenizer trained on the instructions."""
+    tokenizer = train_wordpiece(texts, cfg.vocab_size)
+    config = BertConfig(vocab_size=len(tokenizer), hidden_size=cfg.hidden, num_hidden_layers=cfg.layers,
+                        num_attention_heads=cfg.heads, intermediate_size=cfg.intermediate,
+                        max_position_embeddings=cfg.max_positions, pad_token_id=tokenizer.pad_token_id,
+                        hidden_dropout_prob=cfg.dropout, attention_probs_dropout_prob=cfg.dropout)
+    return AutoModel.from_config(config), tokenizer
+
+
+def load_pretrained(spec: str) -> tuple[nn.Module, PreTrainedTokenizerFast]:
+    """A transformers encoder from a local path or the local cache only; LanguageModelError otherwise."""
+    is_path = Path(spec).expanduser().exists() or spec.startswith((".", "/", "~"))
+    where = "found at that path" if is_path else "a local path nor in the local transformers cache"
+    try:
+        model = AutoModel.from_pretrained(str(Path(spec).expanduser()) if is_path else spec, local_files_only=True)
+        tokenizer = AutoTokenizer.from_pretrained(str(Path(spec).expanduser()) if is_path else spec,
+                                                  local_files_only=True)
+    except (OSError, ValueError) as err:
+        raise LanguageModelError(
+            f"language model {spec!r} is not available offline (not {where}; nothing is downloaded); "
+            f"use --lm tiny (small BERT built locally) or --lm PATH (a saved transformers model)") from err
+    if not getattr(tokenizer, "is_fast", False):
+        raise LanguageModelError(f"language model {spec!r} has no fast tokenizer (tokenizer.json); use --lm tiny")
+    return model, tokenizer
+
+
+def resolve_language_model(spec: str, texts: Iterable[str], tiny: TinyLMConfig = TinyLMConfig()
+                           ) -> tuple[nn.Module, PreTrainedTokenizerFast]:
+    """`tiny` → build_tiny_lm(texts); anything else → load_pretrained(spec)."""
+    return build_tiny_lm(texts, tiny) if spec == "tiny" else load_pretrained(spec)
+
+
+def tokenizer_to_state(tokenizer: PreTrainedTokenizerFast) -> dict:
+    """Serialise a fast tokenizer to plain strings (checkpoint-safe)."""
+    return {"tokenizer_json": tokenizer.backend_tokenizer.to_str(),
+            "special": {k: str(v) for k, v in tokenizer.special_tokens_map.items() if isinstance(v, str)}}
+
+
+def tokenizer_from_state(state: dict) -> PreTrainedTokenizerFast:
+    """Inverse of tokenizer_to_state."""
+    from tokenizers import Tokenizer
+
+    return PreTrainedTokenizerFast(tokenizer_object=Tokenizer.from_str(state["tokenizer_json"]), **state["special"])
+
+
+def lm_config_to_dict(lm: nn.Module) -> dict:
+    """The LM's transformers config as a JSON-plain dict."""
+    return json.loads(lm.config.to_json_string())
+
+
+def lm_from_config_dict(data: dict) -> nn.Module:
+    """A randomly initialised LM of the given config (weights come from the checkpoint)."""
+    data = dict(data)
+    config = AutoConfig.for_model(data.pop("model_type"), **data)
+    return AutoModel.from_config(config)
+
+
+class LanguageEncoder(nn.Module):
+    """CLS of the last LM layer → Linear → φ_l, with the attention mask passed (padding not attended)."""
+
+    def __init__(self, lm: nn.Module, hidden: int, frozen: bool = False) -> None:
+        super().__init__()
+        self.lm = lm
+        self.proj = nn.Linear(lm.config.hidden_size, hidden)
+        self.frozen = frozen
+        self._cache: dict[str, torch.Tensor] = {}
+        if frozen:
+            lm.requires_grad_(False)
+
+    def _cls(self, input_ids: torch.Tensor, attention_mask: torch.Tensor) -> torch.Tensor:
+        out = self.lm(input_ids=input_ids, attention_mask=attention_mask)
+        return out.last_hidden_state[:, 0]  # (E, H)
+
+    def _cached_cls(self, input_ids: torch.Tensor, attention_mask: torch.Tensor, texts: list[str]) -> torch.Tensor:
+        """Frozen LM: each instruction's CLS vector is computed once and kept (eval mode, no dropout)."""
+        missing = [i for i, t in enumerate(texts) if t not in self._cache]
+        if missing:
+            was_training = self.lm.training
+            self.lm.eval()
+            with torch.no_grad():
+                cls = self._cls(input_ids[missing], attention_mask[missing]).float()
+            self.lm.train(was_training)
+            for i, row in zip(missing, cls):
+                self._cache[texts[i]] = row.cpu()
+        return torch.stack([self._cache[t] for t in texts]).to(input_ids.device)
+
+    def forward(self, input_ids: torch.Tensor, attention_mask: torch.Tensor, texts: list[str]) -> torch.Tensor:
+        """(E, L) token ids → (E, hidden) φ_l."""
+        if self.frozen:
+            return self.proj(self._cached_cls(input_ids, attention_mask, texts))
+        return self.proj(self._cls(input_ids, attention_mask))

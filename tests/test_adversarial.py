@@ -1,0 +1,172 @@
+"""MAT, VILLA and the reference code's update: hand-computed update rules and fused == naive gradients."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+import torch
+
+from alfredmat.adversarial import (
+    AdversarialConfig,
+    Moments,
+    adversarial_step,
+    mat_update,
+    parse_perturb,
+    project,
+    reference_update,
+    villa_update,
+)
+from alfredmat.model import Collator, EpisodeDataset, SubgoalModel, load_split
+from alfredmat.model.language import build_tiny_lm
+from alfredmat.model.synthetic import small_lm_config, small_model_config
+
+ONE_EPISODE = torch.zeros(1, dtype=torch.long)
+G1, G2 = torch.tensor([[3.0, -4.0]]), torch.tensor([[1.0, 2.0]])
+
+
+def _two_updates(rule, cfg: AdversarialConfig, seg=ONE_EPISODE, grads=(G1, G2)) -> list[torch.Tensor]:
+    """δ after each of two updates from δ_0 = 0 with the given gradients."""
+    delta, mom, out = torch.zeros_like(grads[0]), Moments(torch.zeros_like(grads[0]), torch.zeros_like(grads[0])), []
+    for g in grads:
+        if rule is villa_update:
+            delta = villa_update(delta, g, cfg, seg, int(seg.max()) + 1)
+        elif rule is mat_update:
+            delta, mom = mat_update(delta, g, mom, cfg, seg, int(seg.max()) + 1)
+        else:
+            delta, mom = reference_update(delta, g, mom, cfg)
+        out.append(delta)
+    return out
+
+
+def test_mat_update_matches_hand_computed_two_steps() -> None:
+    cfg = AdversarialConfig(eta=0.1, rho1=0.9, rho2=0.999, eps_num=1e-8, epsilon=10.0)
+    d1, d2 = _two_updates(mat_update, cfg)
+    # Step 1: m̂ = g1, v̂ = g1², Δ ∝ sign(g1) = (1, -1); normalised and scaled by η.
+    np.testing.assert_allclose(d1.numpy(), [[0.1 / np.sqrt(2), -0.1 / np.sqrt(2)]], rtol=1e-6)
+    # Step 2 by the paper's formulas, written out.
+    m = 0.9 * (0.1 * np.array([3.0, -4.0])) + 0.1 * np.array([1.0, 2.0])
+    v = 0.999 * (0.001 * np.array([9.0, 16.0])) + 0.001 * np.array([1.0, 4.0])
+    step = 0.1 * (m / (1 - 0.9 ** 2)) / np.sqrt(v / (1 - 0.999 ** 2) + 1e-8)
+    expected = d1.numpy()[0] + 0.1 * step / np.linalg.norm(step)
+    np.testing.assert_allclose(d2.numpy()[0], expected, rtol=1e-5)
+    np.testing.assert_allclose(d2.numpy()[0], [0.16634035, -0.09995047], rtol=1e-5)  # pinned
+
+
+def test_mat_literal_step_is_unit_and_projected_on_the_episode_ball() -> None:
+    d1, _ = _two_updates(mat_update, AdversarialConfig(eta=0.1, literal_step=True, epsilon=10.0))
+    assert d1.norm().item() == pytest.approx(1.0, rel=1e-6)  # η cancels in the paper's literal formula
+    d1, d2 = _two_updates(mat_update, AdversarialConfig(eta=0.1, literal_step=True, epsilon=0.5))
+    assert d1.norm().item() == pytest.approx(0.5, rel=1e-6) and d2.norm().item() == pytest.approx(0.5, rel=1e-6)
+
+
+def test_norms_and_projection_are_per_episode() -> None:
+    seg = torch.tensor([0, 0, 1])
+    grads = torch.tensor([[3.0, 0.0], [0.0, 4.0], [1.0, 1.0]])
+    delta = villa_update(torch.zeros(3, 2), grads, AdversarialConfig(eta=1.0, epsilon=10.0), seg, 2)
+    np.testing.assert_allclose(delta.numpy(), [[0.6, 0.0], [0.0, 0.8], [2 ** -0.5, 2 ** -0.5]], rtol=1e-6)
+    projected = project(torch.tensor([[3.0, 0.0], [0.0, 4.0], [0.1, 0.0]]), 1.0, seg, 2)
+    np.testing.assert_allclose(projected.numpy(), [[0.6, 0.0], [0.0, 0.8], [0.1, 0.0]], rtol=1e-6)
+
+
+def test_villa_update_is_normalised_gradient_ascent() -> None:
+    d1, d2 = _two_updates(villa_update, AdversarialConfig(eta=0.1, epsilon=10.0))
+    np.testing.assert_allclose(d1.numpy(), [[0.06, -0.08]], rtol=1e-6)
+    np.testing.assert_allclose(d2.numpy(), [[0.06 + 0.1 / np.sqrt(5), -0.08 + 0.2 / np.sqrt(5)]], rtol=1e-6)
+
+
+def test_reference_update_matches_hand_computed_code_rule() -> None:
+    cfg = AdversarialConfig(eta=0.1, rho1=0.9, rho2=0.999)  # the code uses rho1 for both moments
+    d1, d2 = _two_updates(reference_update, cfg)
+    # t=1: ĝ = (0.6, -0.8); m̂ = ĝ, v̂ = ĝ², written back; step = η m̂ / ‖v̂‖₂ (no elementwise sqrt).
+    np.testing.assert_allclose(d1.numpy()[0], 0.1 * np.array([0.6, -0.8]) / np.sqrt(0.36 ** 2 + 0.64 ** 2), rtol=1e-6)
+    # t=2: the corrected buffers are decayed again and corrected by 1 - 0.9² (the compounding bug).
+    g2 = np.array([1.0, 2.0]) / np.sqrt(5)
+    m = (0.9 * np.array([0.6, -0.8]) + 0.1 * g2) / 0.19
+    v = (0.9 * np.array([0.36, 0.64]) + 0.1 * g2 ** 2) / 0.19
+    np.testing.assert_allclose(d2.numpy()[0], d1.numpy()[0] + 0.1 * m / np.linalg.norm(v), rtol=1e-5)
+    np.testing.assert_allclose(d2.numpy()[0], [0.16064938, -0.1940741], rtol=1e-5)  # pinned
+
+
+@pytest.mark.parametrize("text,expected", [("l,g,s", ("l", "g", "s")), ("sl", ("l", "s")), ("none", ()),
+                                           ("G", ("g",))])
+def test_parse_perturb(text: str, expected: tuple) -> None:
+    assert parse_perturb(text) == expected
+    assert AdversarialConfig(perturb=text).perturb == expected
+
+
+@pytest.mark.parametrize("kwargs", [{"alpha": 0}, {"optimizer": "adam"}, {"impl": "fast"}, {"perturb": ("x",)},
+                                    {"rho1": 1.0}, {"epsilon": 0.0}])
+def test_bad_adversarial_config_names_the_field(kwargs: dict) -> None:
+    with pytest.raises(ValueError, match=next(iter(kwargs))):
+        AdversarialConfig(**kwargs)
+    with pytest.raises(ValueError, match="unknown perturbation"):
+        parse_perturb("l,q")
+
+
+@pytest.fixture(scope="module")
+def model_and_batch(synthetic_shards):
+    """Small model in eval mode (dropout off) and a batch of three episodes."""
+    torch.manual_seed(0)
+    split = load_split(synthetic_shards)
+    lm, tok = build_tiny_lm([e.text for e in split.episodes], small_lm_config())
+    model = SubgoalModel(small_model_config(), lm).eval()
+    ds = EpisodeDataset(split)
+    return model, Collator(tok)([ds[i] for i in range(3)])
+
+
+def _grads(model: SubgoalModel, batch, cfg: AdversarialConfig) -> tuple[torch.Tensor, float]:
+    model.zero_grad(set_to_none=True)
+    result = adversarial_step(model, batch, cfg)
+    flat = torch.cat([p.grad.flatten() if p.grad is not None else torch.zeros(p.numel()) for p in model.parameters()])
+    return flat, result.loss
+
+
+SUBSETS = [s for r in (1, 2, 3) for s in itertools.combinations("lgs", r)]
+
+
+@pytest.mark.parametrize("optimizer", ["mat", "villa"])
+@pytest.mark.parametrize("perturb", SUBSETS, ids=["".join(s) for s in SUBSETS])
+def test_fused_equals_naive_gradients(model_and_batch, optimizer: str, perturb: tuple) -> None:
+    model, batch = model_and_batch
+    kw = {"perturb": perturb, "optimizer": optimizer, "alpha": 3, "literal_step": True, "epsilon": 0.5}
+    fused, loss_f = _grads(model, batch, AdversarialConfig(impl="fused", **kw))
+    naive, loss_n = _grads(model, batch, AdversarialConfig(impl="naive", **kw))
+    assert fused.norm() > 0
+    assert ((fused - naive).norm() / naive.norm()).item() <= 1e-4
+    assert loss_f == pytest.approx(loss_n, rel=1e-5)
+
+
+def test_fused_equals_naive_for_reference_and_paper_defaults(model_and_batch) -> None:
+    model, batch = model_and_batch
+    for kw in ({"optimizer": "reference"}, {"optimizer": "mat"}):  # α = 7, η-scaled steps
+        fused, _ = _grads(model, batch, AdversarialConfig(impl="fused", **kw))
+        naive, _ = _grads(model, batch, AdversarialConfig(impl="naive", **kw))
+        assert ((fused - naive).norm() / naive.norm()).item() <= 1e-4
+
+
+def test_perturbation_changes_the_gradient(model_and_batch) -> None:
+    """MAT is not the clean step in disguise: the adversarial terms move the gradient."""
+    model, batch = model_and_batch
+    clean, _ = _grads(model, batch, AdversarialConfig(perturb=()))
+    mat, loss = _grads(model, batch, AdversarialConfig(literal_step=True, epsilon=1.0, alpha=2))
+    assert ((mat - 2 * clean).norm() / clean.norm()).item() > 1e-3  # L ≈ 2 L_cln at δ → 0
+    assert loss > 0
+
+
+def test_fused_runs_encoders_once_and_heads_per_pass(model_and_batch, monkeypatch) -> None:
+    model, batch = model_and_batch
+    calls = {"encode": 0, "heads": 0}
+    for name in calls:
+        original = getattr(model, name)
+
+        def counted(*a, _orig=original, _name=name, **k):
+            calls[_name] += 1
+            return _orig(*a, **k)
+        monkeypatch.setattr(model, name, counted)
+    for impl, optimizer, encodes, heads in (("fused", "mat", 1, 8), ("naive", "mat", 8, 8),
+                                            ("fused", "reference", 1, 7), ("naive", "reference", 7, 7)):
+        calls.update(encode=0, heads=0)
+        _grads(model, batch, AdversarialConfig(alpha=7, impl=impl, optimizer=optimizer))
+        assert calls == {"encode": encodes, "heads": heads}, (impl, optimizer)

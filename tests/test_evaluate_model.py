@@ -1,0 +1,71 @@
+"""Closed-loop evaluation of a trained model: determinism, resume, teacher-forced F1, the CLI."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from alfredmat.evaluate.teacher_forced import per_type_scores
+from alfredmat.sim.evaluate import EvalConfig, run
+
+
+@pytest.fixture(scope="module")
+def tiny_run(valid_shards: Path, tmp_path_factory) -> Path:
+    """A tiny-LM model trained for a few steps on valid_unseen shards (enough to act, not to succeed)."""
+    from alfredmat.train import resolve_config, run as train
+
+    out = tmp_path_factory.mktemp("run") / "tiny"
+    cfg = resolve_config(str(out), {"data.shards": str(valid_shards / "valid_unseen"), "lm.name": "tiny",
+                                    "adversarial.perturb": "none", "max_steps": 12, "data.batch_size": 4,
+                                    "progress": False, "seed": 0})
+    train(cfg)
+    return out
+
+
+def _eval(run_dir: Path, alfred_root: Path, out: Path, limit: int, **kw) -> dict:
+    cfg = EvalConfig(str(alfred_root), "unseen", str(out), "model", limit=limit, run=str(run_dir), **kw)
+    return run(cfg)
+
+
+def test_same_seed_same_episodes(tiny_run, alfred_root, tmp_path):
+    for sample in (False, True):
+        a = _eval(tiny_run, alfred_root, tmp_path / f"a{sample}", 6, sample=sample, seed=3)
+        b = _eval(tiny_run, alfred_root, tmp_path / f"b{sample}", 6, sample=sample, seed=3)
+        ea = (tmp_path / f"a{sample}" / "episodes.jsonl").read_bytes()
+        assert ea == (tmp_path / f"b{sample}" / "episodes.jsonl").read_bytes()
+        assert len(ea.splitlines()) == 6 and a["per_subgoal_f1"] == b["per_subgoal_f1"]
+
+
+def test_resume_does_not_repeat_finished_episodes(tiny_run, alfred_root, tmp_path):
+    out = tmp_path / "e"
+    _eval(tiny_run, alfred_root, out, 3)
+    first = (out / "episodes.jsonl").read_text().splitlines()
+    res = _eval(tiny_run, alfred_root, out, 6)
+    lines = (out / "episodes.jsonl").read_text().splitlines()
+    assert lines[:3] == first and len(lines) == 6
+    ref = tmp_path / "ref"
+    _eval(tiny_run, alfred_root, ref, 6)
+    assert (ref / "episodes.jsonl").read_text().splitlines() == lines
+    assert len(res["successes"]) + len(res["failures"]) == 6
+
+
+def test_results_carry_f1_and_teacher_forced_figures(tiny_run, alfred_root, tmp_path):
+    res = _eval(tiny_run, alfred_root, tmp_path / "e", 4)
+    f1 = json.loads((tmp_path / "e" / "f1.json").read_text())
+    assert set(res["per_subgoal_f1"]) == set(f1["per_type"]) and "PickupObject" in f1["per_type"]
+    assert all(0 <= v <= 1 for v in res["per_subgoal_f1"].values())
+    assert f1["episodes"] == 4 and f1["steps"] > 4
+    for rec in map(json.loads, (tmp_path / "e" / "episodes.jsonl").read_text().splitlines()):
+        assert rec["path_len"] <= 1000 and rec["failures"] <= 10
+
+
+def test_per_type_scores_by_hand():
+    truth = np.array([0, 0, 1, 1, 7])
+    pred = np.array([0, 1, 1, 1, 0])
+    s = per_type_scores(truth, pred)
+    assert s["PickupObject"].precision == 0.5 and s["PickupObject"].recall == 0.5 and s["PickupObject"].support == 2
+    assert s["PutObject"].precision == pytest.approx(2 / 3) and s["PutObject"].recall == 1.0
+    assert s["Stop"].f1 == 0.0 and "OpenObject" not in s

@@ -1,0 +1,45 @@
+"""Real-shard checks (slow; run with -m slow): preprocessed ALFRED shards train and predict.
+
+The shards are looked for in $ALFREDMAT_SHARDS or /work/data/shards; the tests skip without them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from alfredmat.train import load_predictor, resolve_config, run
+
+SHARDS = Path(os.environ.get("ALFREDMAT_SHARDS", "/work/data/shards"))
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def real_run(tmp_path_factory) -> Path:
+    if not (SHARDS / "train" / "manifest.json").is_file():
+        pytest.skip(f"no real shards at {SHARDS}")
+    out = tmp_path_factory.mktemp("real") / "run"
+    run(resolve_config(str(out), {"data.shards": str(SHARDS / "train"), "lm.name": "tiny", "data.limit_episodes": 400,
+                                  "data.batch_size": 2, "max_steps": 200, "optim.lm_warmup_steps": 50,
+                                  "device": "cpu", "progress": False}))
+    return out
+
+
+def test_tiny_lm_lowers_the_loss_on_real_shards(real_run: Path) -> None:
+    clean = [json.loads(x)["clean"] for x in (real_run / "metrics.jsonl").read_text().splitlines()]
+    assert len(clean) == 200 and np.mean(clean[-25:]) < 0.9 * np.mean(clean[:25])
+
+
+def test_checkpoint_predicts_on_valid_seen(real_run: Path) -> None:
+    from alfredmat.model import Collator, EpisodeDataset, load_split
+
+    predictor = load_predictor(real_run)
+    ds = EpisodeDataset(load_split(SHARDS / "valid_seen", limit_episodes=40))
+    batch = Collator(predictor.tokenizer)([ds[i] for i in range(len(ds))])
+    predicted = predictor.teacher_forced_types(batch)
+    accuracy = float((predicted == batch.type_target.numpy()).mean())
+    assert accuracy > 1 / 8  # better than chance over the 8 subgoal types after 200 steps
