@@ -224,6 +224,8 @@ class StepResult:
     mask: float
     adv: float = 0.0  # mean perturbed CE over the passes
     kl: float = 0.0  # mean KL over the passes
+    type_acc: float = 0.0  # clean pass: argmax type == ground truth, over steps
+    arg_acc: float = 0.0  # clean pass: argmax p(arg | GT type) == ground truth, over steps with an argument
 
 
 def _detached(out: Outputs, requires_grad: bool) -> Outputs:
@@ -232,11 +234,23 @@ def _detached(out: Outputs, requires_grad: bool) -> Outputs:
                                                                           out.mask_logits)))
 
 
-def _result(clean_terms, loss: float, adv: list[float], kl: list[float]) -> StepResult:
+def _accuracies(out: Outputs, batch: Batch) -> tuple[float, float]:
+    """Teacher-forced type and argument accuracy of the clean pass (for metrics.jsonl)."""
+    with torch.no_grad():
+        type_ok = (out.type_logits.argmax(-1) == batch.type_target).float().mean().item()
+        rows = torch.arange(len(batch.type_target), device=batch.type_target.device)
+        has_arg = batch.arg_target > 0
+        arg_pred = out.arg_logits[rows, batch.type_target].argmax(-1)
+        arg_ok = (arg_pred == batch.arg_target)[has_arg].float().mean().item() if has_arg.any() else 0.0
+    return type_ok, arg_ok
+
+
+def _result(clean_out: Outputs, clean_terms, batch: Batch, loss: float, adv: list[float],
+            kl: list[float]) -> StepResult:
     """Collect floats for logging."""
     mean = lambda xs: sum(xs) / len(xs) if xs else 0.0
     return StepResult(loss, clean_terms.total.item(), clean_terms.type.mean().item(), clean_terms.arg.mean().item(),
-                      clean_terms.mask.mean().item(), mean(adv), mean(kl))
+                      clean_terms.mask.mean().item(), mean(adv), mean(kl), *_accuracies(clean_out, batch))
 
 
 def _paper_passes(forward: Callable[[Deltas], Outputs], batch: Batch, cfg: AdversarialConfig,
@@ -267,7 +281,7 @@ def _paper_passes(forward: Callable[[Deltas], Outputs], batch: Batch, cfg: Adver
         objective.backward()
         total += objective.item()
         adv_log.append(adv_terms.total.item()), kl_log.append(kl.mean().item())
-    return _result(clean_terms, total, adv_log, kl_log), clean, clean_ref, clean_terms.total
+    return _result(clean, clean_terms, batch, total, adv_log, kl_log), clean, clean_ref, clean_terms.total
 
 
 def _reference_passes(forward: Callable[[Deltas], Outputs], batch: Batch, cfg: AdversarialConfig,
@@ -288,7 +302,7 @@ def _reference_passes(forward: Callable[[Deltas], Outputs], batch: Batch, cfg: A
         adv_log.append(terms.total.item()), kl_log.append(kl.mean().item())
         if t < cfg.alpha - 1:
             pert.update({k: d.grad for k, d in deltas.items()})
-    return _result(clean_terms, total, adv_log, kl_log)
+    return _result(clean_ref, clean_terms, batch, total, adv_log, kl_log)
 
 
 def _push_clean(clean: Outputs, clean_ref: Outputs, clean_loss: torch.Tensor) -> None:
@@ -350,7 +364,7 @@ def clean_step(model: SubgoalModel, batch: Batch, amp: torch.dtype | None = None
         out = model(batch)
     terms = task_loss(out, batch)
     terms.total.backward()
-    return _result(terms, terms.total.item(), [], [])
+    return _result(out, terms, batch, terms.total.item(), [], [])
 
 
 def adversarial_step(model: SubgoalModel, batch: Batch, cfg: AdversarialConfig,

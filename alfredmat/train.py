@@ -546,8 +546,9 @@ def _run_epoch(state: TrainState, ds: EpisodeDataset, cfg: TrainConfig, d: Dist,
         metrics = train_step(state, batch.to(d.device), cfg, d)
         state.batch_in_epoch += 1
         metrics = _mean_over_ranks(metrics, d)
+        seconds = time.perf_counter() - start
         log.write({"step": state.step, "epoch": state.epoch, **metrics, "episodes": batch.num_episodes * d.world,
-                   "seconds": round(time.perf_counter() - start, 4)})
+                   "seconds": round(seconds, 4), "steps_per_s": round(1.0 / max(seconds, 1e-9), 3)})
         bar[0].update(bar[1], advance=1, loss=f"{metrics['loss']:.3f}")
         if cfg.max_steps and state.step >= cfg.max_steps:
             save_checkpoint(state, cfg, d)

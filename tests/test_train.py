@@ -89,7 +89,7 @@ def test_resume_continues_exactly(tmp_path, synthetic_shards) -> None:
     run(_cfg(tmp_path / "cut", synthetic_shards, max_steps=4, **kw))
     run(resolve_config(str(tmp_path / "cut"), {"max_steps": 0}, resume=True), resume=True)
     full, cut = _metrics(tmp_path / "full"), _metrics(tmp_path / "cut")
-    drop = lambda ms: [{k: v for k, v in m.items() if k != "seconds"} for m in ms]
+    drop = lambda ms: [{k: v for k, v in m.items() if k not in ("seconds", "steps_per_s")} for m in ms]
     assert len(full) == 12 and drop(full) == drop(cut)
     a, b = read_checkpoint(tmp_path / "full")["model"], read_checkpoint(tmp_path / "cut")["model"]
     assert all(torch.equal(a[k], b[k]) for k in a)
