@@ -21,7 +21,7 @@ test:
 test-slow:
 	$(PY) -m pytest -m slow
 
-lint:
+lint:  ## ruff (configured in pyproject.toml)
 	$(VENV)/bin/ruff check alfredmat tests
 
 demo:

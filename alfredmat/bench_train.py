@@ -86,7 +86,7 @@ def _measure(model: SubgoalModel, batch: Batch, variants: dict[str, AdversarialC
     """Interleaved rounds (so background load hits every variant alike) after one untimed warm-up each."""
     opt = make_optimizer(model, OptimConfig())
     times: dict[str, list[float]] = {k: [] for k in variants}
-    for name, adv in variants.items():
+    for adv in variants.values():
         _timed_step(model, batch, adv, opt)
     for r in range(max(rounds.values())):
         for name, adv in variants.items():

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 from dataclasses import asdict
-from typing import NoReturn, Optional
+from typing import NoReturn
 
 import typer
 
@@ -118,7 +117,7 @@ def report(
         typer.echo(str(f))
 
 
-def _perturb_option(value: Optional[str]) -> Optional[str]:
+def _perturb_option(value: str | None) -> str | None:
     """Validate --perturb early: any of l, g, s (comma-separated or not) or none."""
     if value is not None:
         from alfredmat.adversarial import parse_perturb
@@ -132,7 +131,7 @@ def _perturb_option(value: Optional[str]) -> Optional[str]:
 
 def _choice(*choices: str):
     """A callback that accepts None or one of `choices`."""
-    def check(value: Optional[str]) -> Optional[str]:
+    def check(value: str | None) -> str | None:
         if value is not None and value not in choices:
             raise typer.BadParameter(f"{value!r} is not one of {', '.join(choices)}")
         return value
@@ -144,40 +143,40 @@ def _choice(*choices: str):
                     "torchrun --nproc_per_node 2 -m alfredmat train --shards shards/train --out runs/ddp --lm tiny --batch-size 2")
 def train(
     out: str = typer.Option(..., help="Run directory; must be new or empty unless --resume."),
-    shards: Optional[str] = typer.Option(None, help="Training split directory (manifest.json + Parquet shards)."),
-    lm: Optional[str] = typer.Option(None, help="Language model: bert-base-uncased (default; local cache only), "
+    shards: str | None = typer.Option(None, help="Training split directory (manifest.json + Parquet shards)."),
+    lm: str | None = typer.Option(None, help="Language model: bert-base-uncased (default; local cache only), "
                                                 "tiny (small BERT built offline), or a local PATH."),
-    lm_frozen: Optional[bool] = typer.Option(None, "--lm-frozen/--lm-trainable", help="Freeze the LM and cache "
+    lm_frozen: bool | None = typer.Option(None, "--lm-frozen/--lm-trainable", help="Freeze the LM and cache "
                                                                                         "instruction embeddings."),
-    perturb: Optional[str] = typer.Option(None, callback=_perturb_option,
+    perturb: str | None = typer.Option(None, callback=_perturb_option,
                                           help="Perturbed embeddings: any of l,g,s, or none = HLSM (default l,g,s)."),
-    alpha: Optional[int] = typer.Option(None, min=1, help="Adversarial steps per update (default 7)."),
-    adv_optimizer: Optional[str] = typer.Option(None, callback=_choice("mat", "villa", "reference"),
+    alpha: int | None = typer.Option(None, min=1, help="Adversarial steps per update (default 7)."),
+    adv_optimizer: str | None = typer.Option(None, callback=_choice("mat", "villa", "reference"),
                                                 help="Perturbation update: mat | villa | reference (default mat)."),
-    adv_impl: Optional[str] = typer.Option(None, callback=_choice("fused", "naive"),
+    adv_impl: str | None = typer.Option(None, callback=_choice("fused", "naive"),
                                            help="fused: encoders once per step | naive: whole model per pass."),
-    eta: Optional[float] = typer.Option(None, help="Perturbation step size η (default 1e-3)."),
-    rho1: Optional[float] = typer.Option(None, help="First-moment decay ρ1 (default 0.9)."),
-    rho2: Optional[float] = typer.Option(None, help="Second-moment decay ρ2 (default 0.999)."),
-    epsilon: Optional[float] = typer.Option(None, help="Per-episode ε-ball radius (default 1.0; the paper gives none)."),
-    kl_weight: Optional[float] = typer.Option(None, help="λ of the symmetric KL (default 1.5)."),
-    literal_step: Optional[bool] = typer.Option(None, "--literal-step/--scaled-step",
+    eta: float | None = typer.Option(None, help="Perturbation step size η (default 1e-3)."),
+    rho1: float | None = typer.Option(None, help="First-moment decay ρ1 (default 0.9)."),
+    rho2: float | None = typer.Option(None, help="Second-moment decay ρ2 (default 0.999)."),
+    epsilon: float | None = typer.Option(None, help="Per-episode ε-ball radius (default 1.0; the paper gives none)."),
+    kl_weight: float | None = typer.Option(None, help="λ of the symmetric KL (default 1.5)."),
+    literal_step: bool | None = typer.Option(None, "--literal-step/--scaled-step",
                                                 help="Paper's literal unit step Δ/‖Δ‖ instead of η·Δ/‖Δ‖."),
-    epochs: Optional[int] = typer.Option(None, min=1, help="Epochs (default 6)."),
-    batch_size: Optional[int] = typer.Option(None, min=1, help="Episodes per step over all ranks (default 1)."),
-    lr: Optional[float] = typer.Option(None, help="Learning rate outside the LM (default 5e-5)."),
-    lm_lr: Optional[float] = typer.Option(None, help="Peak LM learning rate (default 2e-5)."),
-    lm_warmup_steps: Optional[int] = typer.Option(None, min=0, help="LM warm-up steps (default 30000)."),
-    lm_decay_steps: Optional[int] = typer.Option(None, min=0, help="LM linear-decay steps (default 50000)."),
-    seed: Optional[int] = typer.Option(None, help="Seed of init, data order and dropout (default 0)."),
-    max_steps: Optional[int] = typer.Option(None, min=0, help="Stop after N steps in total (default 0 = no limit)."),
-    checkpoint_every: Optional[int] = typer.Option(None, min=0, help="Also checkpoint every N steps (default 0)."),
-    limit_episodes: Optional[int] = typer.Option(None, min=0, help="Use only the first N episodes (default 0 = all)."),
-    workers: Optional[int] = typer.Option(None, min=0, help="DataLoader workers per rank (default 0)."),
-    device: Optional[str] = typer.Option(None, callback=_choice("auto", "cpu", "cuda"),
+    epochs: int | None = typer.Option(None, min=1, help="Epochs (default 6)."),
+    batch_size: int | None = typer.Option(None, min=1, help="Episodes per step over all ranks (default 1)."),
+    lr: float | None = typer.Option(None, help="Learning rate outside the LM (default 5e-5)."),
+    lm_lr: float | None = typer.Option(None, help="Peak LM learning rate (default 2e-5)."),
+    lm_warmup_steps: int | None = typer.Option(None, min=0, help="LM warm-up steps (default 30000)."),
+    lm_decay_steps: int | None = typer.Option(None, min=0, help="LM linear-decay steps (default 50000)."),
+    seed: int | None = typer.Option(None, help="Seed of init, data order and dropout (default 0)."),
+    max_steps: int | None = typer.Option(None, min=0, help="Stop after N steps in total (default 0 = no limit)."),
+    checkpoint_every: int | None = typer.Option(None, min=0, help="Also checkpoint every N steps (default 0)."),
+    limit_episodes: int | None = typer.Option(None, min=0, help="Use only the first N episodes (default 0 = all)."),
+    workers: int | None = typer.Option(None, min=0, help="DataLoader workers per rank (default 0)."),
+    device: str | None = typer.Option(None, callback=_choice("auto", "cpu", "cuda"),
                                          help="auto | cpu | cuda (bf16 autocast on cuda; default auto)."),
-    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help="Show a progress bar."),
-    config: Optional[str] = typer.Option(None, help="TOML settings file (layout of a run's config.toml)."),
+    progress: bool | None = typer.Option(None, "--progress/--no-progress", help="Show a progress bar."),
+    config: str | None = typer.Option(None, help="TOML settings file (layout of a run's config.toml)."),
     resume: bool = typer.Option(False, help="Continue RUN from its last checkpoint with its saved config."),
 ) -> None:
     """Train the HLSM subgoal model with MAT (or a baseline); writes config.toml, metrics.jsonl, checkpoints.
@@ -239,16 +238,16 @@ def bench_train(
 def eval_(
     alfred_root: str = typer.Option(..., help="ALFRED checkout (data/json_2.1.0, data/splits, gen/layouts)."),
     split: str = typer.Option("unseen", help="seen | unseen | train (tests_* have no plans to score)."),
-    run: Optional[str] = typer.Option(None, help="Training run directory (policy model)."),
-    checkpoint: Optional[str] = typer.Option(None, help="Checkpoint file or step directory (default: the run's last)."),
-    out: Optional[str] = typer.Option(None, help="Output directory (default RUN/eval/<split>); reruns resume."),
+    run: str | None = typer.Option(None, help="Training run directory (policy model)."),
+    checkpoint: str | None = typer.Option(None, help="Checkpoint file or step directory (default: the run's last)."),
+    out: str | None = typer.Option(None, help="Output directory (default RUN/eval/<split>); reruns resume."),
     policy: str = typer.Option("model", help="model (a trained run) | expert (replay of the demonstration)."),
-    limit: Optional[int] = typer.Option(None, min=0, help="Only the first N episodes of the split."),
+    limit: int | None = typer.Option(None, min=0, help="Only the first N episodes of the split."),
     sample: bool = typer.Option(False, help="Sample type and argument as the reference code does (seeded)."),
     seed: int = typer.Option(0, help="Sampling seed."),
-    shards: Optional[str] = typer.Option(None, help="The split's shards for the teacher-forced F1."),
+    shards: str | None = typer.Option(None, help="The split's shards for the teacher-forced F1."),
     device: str = typer.Option("cpu", help="cpu | cuda."),
-    max_subgoals: Optional[int] = typer.Option(None, min=0, help="Stop each episode after K subgoals."),
+    max_subgoals: int | None = typer.Option(None, min=0, help="Stop each episode after K subgoals."),
     dump_states: bool = typer.Option(False, help="Write final states to OUT/states/<task_id>_<repeat_idx>.json."),
     expert_nav: str = typer.Option("expert", help="expert: walk to the expert's poses | computed: world's own."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
@@ -258,7 +257,8 @@ def eval_(
     from pathlib import Path
 
     from alfredmat.alfred.splits import SPLIT_ALIASES, AlfredRootError
-    from alfredmat.sim.evaluate import EvalConfig, run as run_eval
+    from alfredmat.sim.evaluate import EvalConfig
+    from alfredmat.sim.evaluate import run as run_eval
     from alfredmat.sim.metrics import headline
     from alfredmat.sim.progress import episode_bar
     from alfredmat.sim.records import RunDirError
@@ -285,15 +285,16 @@ def eval_(
 def bench_eval(
     alfred_root: str = typer.Option(..., help="ALFRED checkout."),
     split: str = typer.Option("unseen", help="seen | unseen | train."),
+    run: str | None = typer.Option(None, help="A training run: time the model policy instead of the expert."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
-    """Time the expert replay of a whole split in the symbolic world (episodes/s, SR, GC)."""
+    """Time the evaluation of a whole split in the symbolic world (episodes/s, SR, GC)."""
     from alfredmat.alfred.splits import AlfredRootError
     from alfredmat.sim.bench import bench_eval as bench
 
     try:
-        r = bench(alfred_root, split)
-    except (ValueError, AlfredRootError) as e:
+        r = bench(alfred_root, split, run_dir=run)
+    except (ValueError, FileNotFoundError, AlfredRootError) as e:
         fail(str(e))
     if as_json:
         typer.echo(json.dumps(r))
@@ -308,8 +309,8 @@ def grid(
     out: str = typer.Option(..., help="Grid directory; cells go to OUT/cells/<name>/."),
     shards: str = typer.Option(..., help="Shards directory of `alfredmat preprocess`."),
     alfred_root: str = typer.Option(..., help="ALFRED root, for the evaluations."),
-    preset: Optional[str] = typer.Option(None, help="paper-table3 or paper-alpha."),
-    spec: Optional[str] = typer.Option(None, help="A grid spec TOML ([grid], [train] args, [eval] args)."),
+    preset: str | None = typer.Option(None, help="paper-table3 or paper-alpha."),
+    spec: str | None = typer.Option(None, help="A grid spec TOML ([grid], [train] args, [eval] args)."),
     perturb: list[str] = typer.Option([], help="A perturbation set (l,g,s subset or none); repeat the option."),
     alpha: str = typer.Option("7", help="Comma-separated alphas."),
     adv_optimizer: str = typer.Option("mat", help="Comma-separated optimisers: mat, villa, reference."),
@@ -355,7 +356,8 @@ def demo(
     seed: int = typer.Option(0, help="Seed of the generated data and of training."),
 ) -> None:
     """The whole job in a few minutes on a generated mini-ALFRED: synth, preprocess, train, eval, report."""
-    from alfredmat.demo import DemoConfig, run as run_demo
+    from alfredmat.demo import DemoConfig
+    from alfredmat.demo import run as run_demo
 
     try:
         res = run_demo(DemoConfig(out=out, epochs=epochs, seed=seed), log=lambda m: typer.echo(m, err=True))

@@ -11,9 +11,9 @@ interruption keeps what is finished.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 from alfredmat.util.io import atomic_write_text
 
@@ -46,7 +46,8 @@ def _stage(name: str, log: Callable[[str], None], fn: Callable[[], object]) -> o
 
 
 def _train(cfg: DemoConfig, shards: Path, run_dir: Path, perturb: str) -> None:
-    from alfredmat.train import resolve_config, run as train
+    from alfredmat.train import resolve_config
+    from alfredmat.train import run as train
 
     resume = (run_dir / "checkpoints" / "last").is_file()
     overrides = {"data.shards": str(shards / "train"), "lm.name": "tiny", "adversarial.perturb": perturb,
@@ -57,16 +58,19 @@ def _train(cfg: DemoConfig, shards: Path, run_dir: Path, perturb: str) -> None:
 
 
 def _evaluate(root: Path, run_dir: Path, split: str) -> dict:
-    from alfredmat.sim.evaluate import EvalConfig, run as evaluate
+    from alfredmat.sim.evaluate import EvalConfig
+    from alfredmat.sim.evaluate import run as evaluate
 
     return evaluate(EvalConfig(str(root), split, str(run_dir / "eval" / split), "model", run=str(run_dir)))
 
 
 def run(cfg: DemoConfig, log: Callable[[str], None] = print) -> dict:
     """Run every stage; returns the report's files and the headline numbers."""
-    from alfredmat.preprocess.run import PreprocessConfig, run as preprocess
-    from alfredmat.report import render_markdown, build_report, write_report
-    from alfredmat.synth.writer import SynthConfig, run as synth
+    from alfredmat.preprocess.run import PreprocessConfig
+    from alfredmat.preprocess.run import run as preprocess
+    from alfredmat.report import build_report, render_markdown, write_report
+    from alfredmat.synth.writer import SynthConfig
+    from alfredmat.synth.writer import run as synth
 
     out = Path(cfg.out)
     root, shards, runs = out / "alfred", out / "shards", out / "runs"

@@ -16,6 +16,7 @@ from __future__ import annotations
 import itertools
 import json
 import shlex
+import shutil
 import subprocess
 import sys
 import threading
@@ -65,7 +66,7 @@ class GridConfig:
     """Options of `alfredmat grid`."""
 
     out: str
-    shards: str
+    shards: str  # a preprocess output (with train/) or the training split directory itself
     alfred_root: str
     cells: list[dict] = field(default_factory=list)  # perturb/alpha/optimizer combinations
     seeds: tuple[int, ...] = (0,)
@@ -116,7 +117,7 @@ def read_spec(path: str) -> dict:
 def cell_commands(cfg: GridConfig, spec: CellSpec, resume: bool) -> list[list[str]]:
     """The cell's command lines: train (or resume), then one eval per split."""
     run = str(Path(cfg.out) / "cells" / spec.name)
-    train = ["alfredmat", "train", "--shards", cfg.shards, "--out", run, "--perturb", spec.perturb,
+    train = ["alfredmat", "train", "--shards", train_shards(cfg.shards), "--out", run, "--perturb", spec.perturb,
              "--seed", str(spec.seed)]
     if spec.perturb != "none":
         train += ["--alpha", str(spec.alpha), "--adv-optimizer", spec.optimizer]
@@ -124,6 +125,12 @@ def cell_commands(cfg: GridConfig, spec: CellSpec, resume: bool) -> list[list[st
     evals = [["alfredmat", "eval", "--run", run, "--split", s.removeprefix("valid_"), "--alfred-root",
               cfg.alfred_root, *cfg.eval_args] for s in EVAL_SPLITS]
     return [train, *evals]
+
+
+def train_shards(shards: str) -> str:
+    """The training split directory: SHARDS/train when SHARDS is a preprocess output, else SHARDS."""
+    sub = Path(shards) / "train"
+    return str(sub) if (sub / "manifest.json").is_file() else shards
 
 
 def cell_state(cfg: GridConfig, spec: CellSpec) -> str:
@@ -144,7 +151,10 @@ def run_cell(cfg: GridConfig, spec: CellSpec, states: dict[str, str]) -> str:
     if prior == "done":
         states[spec.name] = "done (kept)"
         return "done"
-    cmds = cell_commands(cfg, spec, resume=prior in ("partial", "failed") and (run / "config.toml").exists())
+    resume = (run / "checkpoints" / "last").is_file()
+    if not resume and run.exists():
+        shutil.rmtree(run)  # killed before its first checkpoint: nothing to keep, start the cell afresh
+    cmds = cell_commands(cfg, spec, resume=resume)
     run.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run.parent / f"{spec.name}.commands.sh", "\n".join(shlex.join(c) for c in cmds) + "\n")
     log = run.parent / f"{spec.name}.log"
@@ -179,7 +189,7 @@ def run_grid(cfg: GridConfig) -> dict[str, str]:
     atomic_write_text(out / "grid.json", json.dumps({"config": asdict(cfg), "cells": [s.name for s in specs]},
                                                     indent=1, default=list) + "\n")
     for spec in specs:
-        resume = cell_state(cfg, spec) in ("partial", "failed")
+        resume = (out / "cells" / spec.name / "checkpoints" / "last").is_file()
         for cmd in cell_commands(cfg, spec, resume):
             print(shlex.join(cmd), flush=True)
     if cfg.dry_run:
@@ -209,7 +219,7 @@ class _live_table:
             t.add_row(name, f"[{colours.get(st.split(' ')[0], 'white')}]{st}")
         return t
 
-    def __enter__(self) -> "_live_table":
+    def __enter__(self) -> _live_table:
         if self.enabled:
             from rich.console import Console
             from rich.live import Live

@@ -523,10 +523,14 @@ def train_step(state: TrainState, batch: Batch, cfg: TrainConfig, d: Dist) -> di
 
 def _progress_bar(cfg: TrainConfig, d: Dist, total: int, done: int):
     """A rich progress bar on rank 0 (a no-op object otherwise)."""
+    from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+    from alfredmat.util.progress import RateColumn
+
     bar = Progress(TextColumn("train"), BarColumn(), MofNCompleteColumn(), TextColumn("loss {task.fields[loss]}"),
-                   TimeRemainingColumn(), disable=not (cfg.progress and d.main), transient=False)
+                   RateColumn("steps"), TimeRemainingColumn(),
+                   console=Console(stderr=True), disable=not (cfg.progress and d.main), transient=False)
     task = bar.add_task("train", total=total, completed=done, loss="-")
     return bar, task
 

@@ -15,7 +15,8 @@ from alfredmat.sim.evaluate import EvalConfig, run
 @pytest.fixture(scope="module")
 def tiny_run(valid_shards: Path, tmp_path_factory) -> Path:
     """A tiny-LM model trained for a few steps on valid_unseen shards (enough to act, not to succeed)."""
-    from alfredmat.train import resolve_config, run as train
+    from alfredmat.train import resolve_config
+    from alfredmat.train import run as train
 
     out = tmp_path_factory.mktemp("run") / "tiny"
     cfg = resolve_config(str(out), {"data.shards": str(valid_shards / "valid_unseen"), "lm.name": "tiny",

@@ -234,7 +234,18 @@ def test_tests_split_has_no_subgoals(alfred_root, tmp_path):
     assert m.counts["trajectories"] == 488
 
 
+COMMANDS = (["preprocess"], ["train"], ["eval"], ["grid"], ["report"], ["synth"], ["demo"],
+            ["bench", "preprocess"], ["bench", "train"], ["bench", "eval"])
+
+
 def test_cli_help_for_every_command():
-    for cmd in (["--help"], ["preprocess", "--help"], ["bench", "preprocess", "--help"]):
-        proc = subprocess.run([sys.executable, "-m", "alfredmat", *cmd], capture_output=True, text=True)
-        assert proc.returncode == 0 and "Usage" in proc.stdout
+    from typer.testing import CliRunner
+
+    from alfredmat.cli import app
+
+    runner = CliRunner()
+    top = runner.invoke(app, ["--help"])
+    assert top.exit_code == 0
+    for cmd in COMMANDS:
+        r = runner.invoke(app, [*cmd, "--help"])
+        assert r.exit_code == 0 and "Usage" in r.output and "Example" in r.output, cmd

@@ -126,7 +126,7 @@ class VoxelGrid:
     y0: float = 0.0
 
     @classmethod
-    def for_reachable(cls, reachable_xz: np.ndarray) -> "VoxelGrid":
+    def for_reachable(cls, reachable_xz: np.ndarray) -> VoxelGrid:
         """Grid centred on the bounding box of the reachable positions, rounded to the 0.25 m lattice."""
         pts = np.asarray(reachable_xz, dtype=np.float64)
         lo, hi = pts.min(0), pts.max(0)

@@ -31,7 +31,7 @@ class AlfredRoot:
     root: Path
 
     @classmethod
-    def find(cls, root: str | Path) -> "AlfredRoot":
+    def find(cls, root: str | Path) -> AlfredRoot:
         """Check the layout; raises AlfredRootError naming what is missing."""
         r = Path(root).expanduser()
         for need in ("data/json_2.1.0", "data/splits/oct21.json", "gen/layouts"):

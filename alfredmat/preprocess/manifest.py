@@ -45,7 +45,7 @@ class Manifest:
         atomic_write_text(Path(directory) / "manifest.json", json.dumps(asdict(self), indent=1) + "\n")
 
     @classmethod
-    def read(cls, directory: Path) -> "Manifest":
+    def read(cls, directory: Path) -> Manifest:
         """Read and check the version: another major version fails, unknown keys warn."""
         path = Path(directory) / "manifest.json"
         try:

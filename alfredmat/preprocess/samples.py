@@ -37,7 +37,7 @@ class _Tracker:
     _cache: tuple[list[str], np.ndarray, set[str]] | None = None
 
     @classmethod
-    def start(cls, scene: Scene, height: float) -> "_Tracker":
+    def start(cls, scene: Scene, height: float) -> _Tracker:
         t = cls(scene, height, ObservedMap(scene.layout.grid))
         for oid, o in scene.objects.items():
             t.positions[oid], t.parents[oid], t.types[oid] = o.position.copy(), o.parent, o.object_type

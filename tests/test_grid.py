@@ -1,0 +1,81 @@
+"""`alfredmat grid`: cells run as real train + eval processes on a tiny generated ALFRED."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from alfredmat.grid import PRESETS, CellSpec, GridConfig, cell_commands, run_grid
+
+TRAIN = ("--lm", "tiny", "--max-steps", "2", "--batch-size", "2", "--no-progress")
+EVAL = ("--limit", "2", "--no-progress")
+
+
+@pytest.fixture(scope="module")
+def tiny_alfred(tmp_path_factory) -> tuple[Path, Path]:
+    """A generated ALFRED root and its shards."""
+    from alfredmat.preprocess.run import PreprocessConfig
+    from alfredmat.preprocess.run import run as preprocess
+    from alfredmat.synth.writer import SynthConfig
+    from alfredmat.synth.writer import run as synth
+
+    base = tmp_path_factory.mktemp("grid-data")
+    synth(SynthConfig(base / "alfred", scenes=4, episodes_per_scene=3, seed=1))
+    preprocess(PreprocessConfig(str(base / "alfred"), str(base / "shards"), workers=1, show_progress=False))
+    return base / "alfred", base / "shards"
+
+
+def _cfg(out: Path, data: tuple[Path, Path], cells: list[dict], **kw) -> GridConfig:
+    return GridConfig(str(out), str(data[1]), str(data[0]), cells, (0,), 1, TRAIN, EVAL, show_table=False, **kw)
+
+
+def test_presets_and_commands(tmp_path):
+    cfg = GridConfig(str(tmp_path), "shards", "root", PRESETS["paper-table3"], (0, 1, 2))
+    specs = cfg.specs()
+    assert len(specs) == 18 and len({s.name for s in specs}) == 18
+    assert len(GridConfig(str(tmp_path), "s", "r", PRESETS["paper-alpha"], (0, 1, 2)).specs()) == 15
+    train, seen, unseen = cell_commands(cfg, CellSpec("g,s", 7, "mat", 1), resume=False)
+    assert train[:2] == ["alfredmat", "train"] and "--resume" not in train
+    assert train[train.index("--perturb") + 1] == "g,s" and train[train.index("--alpha") + 1] == "7"
+    assert seen[seen.index("--split") + 1] == "seen" and unseen[unseen.index("--split") + 1] == "unseen"
+    assert "--alpha" not in cell_commands(cfg, CellSpec("none", 0, "mat", 0), resume=True)[0]
+
+
+def test_failing_cell_does_not_stop_the_grid(tiny_alfred, tmp_path):
+    cells = [{"perturb": "l,g,s", "alpha": 0, "optimizer": "mat"}, {"perturb": "none", "alpha": 0, "optimizer": "mat"}]
+    results = run_grid(_cfg(tmp_path / "g", tiny_alfred, cells))
+    assert results == {"mat-lgs-a0-s0": "failed", "hlsm-s0": "done"}
+    rec = json.loads((tmp_path / "g/cells/mat-lgs-a0-s0/cell.json").read_text())
+    assert rec["status"] == "failed" and "exited" in rec["error"]
+    assert (tmp_path / "g/cells/hlsm-s0/eval/valid_unseen/results.json").is_file()
+    assert (tmp_path / "g/cells/hlsm-s0.commands.sh").read_text().count("alfredmat ") == 3
+
+
+def test_interrupted_grid_resumes_without_redoing_finished_cells(tiny_alfred, tmp_path):
+    out = tmp_path / "g"
+    args = [sys.executable, "-m", "alfredmat", "grid", "--out", str(out), "--shards", str(tiny_alfred[1]),
+            "--alfred-root", str(tiny_alfred[0]), "--perturb", "none", "--perturb", "l,g,s", "--alpha", "1",
+            "--train-args", " ".join(TRAIN), "--eval-args", " ".join(EVAL)]
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    first = out / "cells" / "hlsm-s0"
+    deadline = time.time() + 300
+    while time.time() < deadline and not (first / "cell.json").is_file():
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert json.loads((first / "cell.json").read_text())["status"] == "done"
+    kept = {p: p.stat().st_mtime_ns for p in first.rglob("*") if p.is_file()}
+    second = out / "cells" / "mat-lgs-a1-s0"
+    assert not (second / "eval" / "valid_unseen" / "results.json").exists()
+    done = subprocess.run(args, capture_output=True, text=True)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert {p: p.stat().st_mtime_ns for p in first.rglob("*") if p.is_file()} == kept
+    assert (second / "eval" / "valid_unseen" / "results.json").is_file()
+    assert (out / "cells" / "hlsm-s0.log").read_text().count("$ alfredmat train") == 1
