@@ -352,7 +352,7 @@ def grid(
 @app.command(epilog="Example: alfredmat demo --out demo")
 def demo(
     out: str = typer.Option("demo", help="Directory for the generated data, runs and report."),
-    epochs: int = typer.Option(3, min=1, help="Training epochs per model."),
+    epochs: int = typer.Option(8, min=1, help="Training epochs per model."),
     seed: int = typer.Option(0, help="Seed of the generated data and of training."),
 ) -> None:
     """The whole job in a few minutes on a generated mini-ALFRED: synth, preprocess, train, eval, report."""

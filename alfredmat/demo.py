@@ -23,11 +23,11 @@ class DemoConfig:
     """Sizes chosen so that the demo runs in a few minutes on a 2-core laptop."""
 
     out: str = "demo"
-    scenes: int = 8
-    episodes_per_scene: int = 6
+    scenes: int = 12
+    episodes_per_scene: int = 8
     seed: int = 0
-    epochs: int = 3
-    batch_size: int = 4
+    epochs: int = 8
+    batch_size: int = 8
     alpha: int = 7
     lr: float = 1e-3
     lm_lr: float = 2e-4
