@@ -207,7 +207,7 @@ class Report:
 
     rows: list[Row]
     episodes: dict[str, int]
-    best: dict[tuple[str, str], Condition]
+    best: dict[tuple[str, str], set[Condition]]  # every row whose mean ties the column's best
 
 
 def _sort_key(c: Condition) -> tuple:
@@ -229,7 +229,8 @@ def build_report(run_dirs: list[str | Path]) -> Report:
     for s in splits:
         for m in ("SR", "GC"):
             if rows and s in idx:
-                best[(s, m)] = max(rows, key=lambda r: r.cells[s][m].mean).condition
+                top = max(r.cells[s][m].mean for r in rows)
+                best[(s, m)] = {r.condition for r in rows if r.cells[s][m].mean >= top - 1e-12}
     return Report(rows, {s: len(keys[s]) for s in splits}, best)
 
 
@@ -284,7 +285,7 @@ def render_markdown(rep: Report) -> str:
         for s in splits:
             for m in ("SR", "GC"):
                 txt = r.cells[s][m].text()
-                cols.append(f"**{txt}**" if rep.best.get((s, m)) == r.condition else txt)
+                cols.append(f"**{txt}**" if r.condition in rep.best.get((s, m), ()) else txt)
             d = r.delta.get(s)
             cols.append(f"{100 * d[0]:+.1f} [{100 * d[1]:+.1f}, {100 * d[2]:+.1f}] (p={d[3]:.2f})" if d else "—")
         out.write("| " + " | ".join(cols) + " |\n")
@@ -351,7 +352,7 @@ def render_tex(rep: Report) -> str:
             for m in ("SR", "GC"):
                 cell = r.cells[s][m]
                 txt = f"{100 * cell.mean:.1f} $\\pm$ {100 * cell.std:.1f}"
-                cols.append(f"\\textbf{{{txt}}}" if rep.best.get((s, m)) == r.condition else txt)
+                cols.append(f"\\textbf{{{txt}}}" if r.condition in rep.best.get((s, m), ()) else txt)
         lines.append(" & ".join(cols) + r" \\")
     lines += [r"\bottomrule", r"\end{tabular}"]
     return "\n".join(lines) + "\n"

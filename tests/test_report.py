@@ -53,7 +53,7 @@ def test_rows_group_seeds_and_compare_to_baseline(grid):
     assert cell.lo <= cell.mean <= cell.hi and cell.std > 0
     d, lo, hi, p = mat7.delta["valid_unseen"]
     assert d > 0.3 and lo > 0 and p < 0.05
-    assert rep.best[("valid_unseen", "SR")] == mat7.condition
+    assert rep.best[("valid_unseen", "SR")] == {mat7.condition}
     assert "valid_unseen" not in base.delta
 
 
