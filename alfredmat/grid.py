@@ -5,7 +5,8 @@
 A cell is one (perturbation set, α, optimiser, seed). Its directory is an ordinary run directory
 (`alfredmat train --out`), evaluated on valid_seen and valid_unseen (`alfredmat eval --run`), so
 `alfredmat report GRID/cells/*` reads it like any run. Each cell is a chain of separate
-`alfredmat` processes whose command lines are printed (and saved in the cell's `commands.sh`) so
+`alfredmat` processes whose command lines are printed (and saved in GRID/commands/<cell>.sh, their
+output in GRID/logs/<cell>.log) so
 that they can be handed to a cluster scheduler instead. A finished cell is skipped on a rerun, a
 half-trained one resumes from its checkpoint (`train --resume`), and a failing cell is recorded in
 its `cell.json` while the others go on.
@@ -156,8 +157,10 @@ def run_cell(cfg: GridConfig, spec: CellSpec, states: dict[str, str]) -> str:
         shutil.rmtree(run)  # killed before its first checkpoint: nothing to keep, start the cell afresh
     cmds = cell_commands(cfg, spec, resume=resume)
     run.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(run.parent / f"{spec.name}.commands.sh", "\n".join(shlex.join(c) for c in cmds) + "\n")
-    log = run.parent / f"{spec.name}.log"
+    grid_dir = Path(cfg.out)
+    atomic_write_text(grid_dir / "commands" / f"{spec.name}.sh", "\n".join(shlex.join(c) for c in cmds) + "\n")
+    log = grid_dir / "logs" / f"{spec.name}.log"
+    log.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     for i, cmd in enumerate(cmds):
         states[spec.name] = ("training" if i == 0 else f"eval {EVAL_SPLITS[i - 1]}")

@@ -96,6 +96,8 @@ def _norm_perturb(value) -> str:
 def read_run(run_dir: str | Path) -> Run:
     """Read one run directory; raises ReportError naming the file and the reason."""
     run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise ReportError(f"{run_dir}: not a run directory")
     cfg_path = run_dir / "config.toml"
     try:
         cfg = tomllib.loads(cfg_path.read_text())

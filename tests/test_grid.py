@@ -55,7 +55,8 @@ def test_failing_cell_does_not_stop_the_grid(tiny_alfred, tmp_path):
     rec = json.loads((tmp_path / "g/cells/mat-lgs-a0-s0/cell.json").read_text())
     assert rec["status"] == "failed" and "exited" in rec["error"]
     assert (tmp_path / "g/cells/hlsm-s0/eval/valid_unseen/results.json").is_file()
-    assert (tmp_path / "g/cells/hlsm-s0.commands.sh").read_text().count("alfredmat ") == 3
+    assert (tmp_path / "g/commands/hlsm-s0.sh").read_text().count("alfredmat ") == 3
+    assert sorted(p.name for p in (tmp_path / "g/cells").iterdir()) == ["hlsm-s0", "mat-lgs-a0-s0"]
 
 
 def test_interrupted_grid_resumes_without_redoing_finished_cells(tiny_alfred, tmp_path):
@@ -78,4 +79,4 @@ def test_interrupted_grid_resumes_without_redoing_finished_cells(tiny_alfred, tm
     assert done.returncode == 0, done.stdout + done.stderr
     assert {p: p.stat().st_mtime_ns for p in first.rglob("*") if p.is_file()} == kept
     assert (second / "eval" / "valid_unseen" / "results.json").is_file()
-    assert (out / "cells" / "hlsm-s0.log").read_text().count("$ alfredmat train") == 1
+    assert (out / "logs" / "hlsm-s0.log").read_text().count("$ alfredmat train") == 1
