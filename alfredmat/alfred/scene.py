@@ -15,29 +15,19 @@ import numpy as np
 from alfredmat.alfred.containment import infer_parent
 from alfredmat.alfred.layout import Layout
 from alfredmat.alfred.trajectory import ObjectRef, Trajectory, parse_object_id
-from alfredmat.alfred.vocab import OPENABLE, PICKUPABLE, RECEPTACLES
+from alfredmat.alfred.vocab import OPENABLE, ClassAffordances
 
 _MATCH_M = 0.02  # object_poses positions match objectIds within 1 cm (measured); allow rounding
 
 
 @dataclass
-class SceneObject:
+class SceneObject(ClassAffordances):
     """One object instance; `position` is its pivot (x, y, z) in metres."""
 
     object_id: str
     object_type: str
     position: np.ndarray
     parent: str | None = None  # receptacle objectId it starts in/on
-
-    @property
-    def pickupable(self) -> bool:
-        """Whether THOR lets the agent pick it up."""
-        return self.object_type in PICKUPABLE
-
-    @property
-    def receptacle(self) -> bool:
-        """Whether things can be put in or on it."""
-        return self.object_type in RECEPTACLES
 
 
 @dataclass

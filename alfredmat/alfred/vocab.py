@@ -199,6 +199,32 @@ AFFORDANCE_GROUPS: dict[str, frozenset[str]] = {
 }
 
 
+class ClassAffordances:
+    """THOR's per-class flags for anything with an `object_type` (scene objects, world objects)."""
+
+    object_type: str
+
+    @property
+    def pickupable(self) -> bool:
+        """Whether THOR lets the agent pick it up."""
+        return self.object_type in PICKUPABLE
+
+    @property
+    def receptacle(self) -> bool:
+        """Whether things can be put in or on it."""
+        return self.object_type in RECEPTACLES
+
+    @property
+    def toggleable(self) -> bool:
+        """Whether it can be switched on and off."""
+        return self.object_type in TOGGLEABLE
+
+    @property
+    def sliceable(self) -> bool:
+        """Whether a knife can slice it."""
+        return self.object_type in SLICEABLE
+
+
 def accepts(receptacle: str, obj: str) -> bool:
     """Whether ALFRED's rules let `obj` be put in or on `receptacle` (by class)."""
     return obj in RECEPTACLE_ACCEPTS.get(receptacle, frozenset())

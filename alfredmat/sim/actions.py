@@ -100,46 +100,38 @@ def _landing(pose: Pose, rec: Vec3) -> Vec3:
     return (pose.x + dx * k, rec[1], pose.z + dz * k)
 
 
-def _open(w: World, o: WorldObject, reach: ReachRule) -> str | None:
-    if not o.openable:
-        return f"{o.object_type} is not openable"
-    if o.is_open:
-        return "already open"
+def _switch(w: World, o: WorldObject, reach: ReachRule, able: str, flag: str, value: bool,
+            already: str) -> str | None:
+    """Open / close / toggle: the affordance, the current state, reach; then set the flag."""
+    if not getattr(o, able):
+        return f"{o.object_type} is not {able}"
+    if getattr(o, flag) == value:
+        return already
     why = _touch(w, o, reach)
     if why:
         return why
-    o.is_open = True
+    setattr(o, flag, value)
     return None
+
+
+def _open(w: World, o: WorldObject, reach: ReachRule) -> str | None:
+    return _switch(w, o, reach, "openable", "is_open", True, "already open")
 
 
 def _close(w: World, o: WorldObject, reach: ReachRule) -> str | None:
-    if not o.openable:
-        return f"{o.object_type} is not openable"
-    if not o.is_open:
-        return "already closed"
-    why = _touch(w, o, reach)
-    if why:
-        return why
-    o.is_open = False
-    if o.object_type == "Fridge":
+    why = _switch(w, o, reach, "openable", "is_open", False, "already closed")
+    if why is None and o.object_type == "Fridge":
         w.cooled.update(o.contents)
-    return None
+    return why
 
 
 def _toggle_on(w: World, o: WorldObject, reach: ReachRule) -> str | None:
-    if not o.toggleable:
-        return f"{o.object_type} is not toggleable"
-    if o.is_toggled:
-        return "already on"
-    why = _touch(w, o, reach)
-    if why:
-        return why
-    o.is_toggled = True
-    if o.object_type == "Microwave":
+    why = _switch(w, o, reach, "toggleable", "is_toggled", True, "already on")
+    if why is None and o.object_type == "Microwave":
         w.heated.update(o.contents)
-    elif o.object_type == "Faucet":
+    elif why is None and o.object_type == "Faucet":
         _clean_under(w, o)
-    return None
+    return why
 
 
 def _clean_under(w: World, faucet: WorldObject) -> None:
@@ -153,15 +145,7 @@ def _clean_under(w: World, faucet: WorldObject) -> None:
 
 
 def _toggle_off(w: World, o: WorldObject, reach: ReachRule) -> str | None:
-    if not o.toggleable:
-        return f"{o.object_type} is not toggleable"
-    if not o.is_toggled:
-        return "already off"
-    why = _touch(w, o, reach)
-    if why:
-        return why
-    o.is_toggled = False
-    return None
+    return _switch(w, o, reach, "toggleable", "is_toggled", False, "already off")
 
 
 def _slice(w: World, o: WorldObject, reach: ReachRule) -> str | None:

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from alfredmat.alfred.geometry import Camera, Pose
 from alfredmat.alfred.scene import Scene
 from alfredmat.alfred.trajectory import Trajectory
-from alfredmat.alfred.vocab import OPENABLE, PICKUPABLE, RECEPTACLES, SLICEABLE, TOGGLEABLE
+from alfredmat.alfred.vocab import OPENABLE, ClassAffordances
 
 Vec3 = tuple[float, float, float]
 
@@ -26,7 +26,7 @@ DIRTYABLE = frozenset({"Bowl", "Cloth", "Cup", "Mug", "Pan", "Plate", "Pot", "Be
 
 
 @dataclass
-class WorldObject:
+class WorldObject(ClassAffordances):
     """One object instance and its THOR state flags; `position` is its pivot in metres."""
 
     object_id: str
@@ -40,29 +40,9 @@ class WorldObject:
     is_dirty: bool = False
 
     @property
-    def pickupable(self) -> bool:
-        """THOR's pickupable flag, by class."""
-        return self.object_type in PICKUPABLE
-
-    @property
-    def receptacle(self) -> bool:
-        """THOR's receptacle flag, by class."""
-        return self.object_type in RECEPTACLES
-
-    @property
     def openable(self) -> bool:
-        """THOR's openable flag, by class."""
+        """THOR's openable flag, by class (laptops included)."""
         return self.object_type in SIM_OPENABLE
-
-    @property
-    def toggleable(self) -> bool:
-        """THOR's toggleable flag, by class."""
-        return self.object_type in TOGGLEABLE
-
-    @property
-    def sliceable(self) -> bool:
-        """THOR's sliceable flag, by class."""
-        return self.object_type in SLICEABLE
 
 
 @dataclass
