@@ -242,7 +242,8 @@ def eval_(
     checkpoint: str | None = typer.Option(None, help="Checkpoint file or step directory (default: the run's last)."),
     out: str | None = typer.Option(None, help="Output directory (default RUN/eval/<split>); reruns resume."),
     policy: str = typer.Option("model", help="model (a trained run) | expert (replay of the demonstration)."),
-    limit: int | None = typer.Option(None, min=0, help="Only the first N episodes of the split."),
+    limit: int | None = typer.Option(None, min=0, help="Only the first N episodes of the split (after --every)."),
+    every: int = typer.Option(1, min=1, help="Every K-th episode of the split: a subset spread over scenes and tasks."),
     sample: bool = typer.Option(False, help="Sample type and argument as the reference code does (seeded)."),
     seed: int = typer.Option(0, help="Sampling seed."),
     shards: str | None = typer.Option(None, help="The split's shards for the teacher-forced F1."),
@@ -269,7 +270,8 @@ def eval_(
         out = str(Path(run) / "eval" / SPLIT_ALIASES.get(split, split))
     try:
         cfg = EvalConfig(alfred_root, split, out, policy, limit, max_subgoals, dump_states, expert_nav,
-                         run=run, checkpoint=checkpoint, sample=sample, seed=seed, shards=shards, device=device)
+                         run=run, checkpoint=checkpoint, sample=sample, seed=seed, shards=shards, device=device,
+                         every=every)
         with episode_bar(f"eval {cfg.split}") if progress else contextlib.nullcontext() as bar:
             res = run_eval(cfg, bar)
     except (ValueError, FileNotFoundError, AlfredRootError, RunDirError) as e:

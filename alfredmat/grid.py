@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import os
 import shlex
 import shutil
 import subprocess
@@ -168,7 +169,7 @@ def run_cell(cfg: GridConfig, spec: CellSpec, states: dict[str, str]) -> str:
             fh.write(f"$ {shlex.join(cmd)}\n")
             fh.flush()
             rc = subprocess.run([sys.executable, "-m", "alfredmat", *cmd[1:]], stdout=fh, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL).returncode
+                                stdin=subprocess.DEVNULL, env=child_env(cfg.jobs)).returncode
         if rc != 0:
             _record(run, "failed", f"`{shlex.join(cmd)}` exited {rc}; see {log}", time.time() - t0, spec)
             states[spec.name] = "failed"
@@ -176,6 +177,19 @@ def run_cell(cfg: GridConfig, spec: CellSpec, states: dict[str, str]) -> str:
     _record(run, "done", "", time.time() - t0, spec)
     states[spec.name] = "done"
     return "done"
+
+
+def child_env(jobs: int, environ: dict[str, str] | None = None, cores: int | None = None) -> dict[str, str]:
+    """The environment of a cell's commands: the cores shared out between the parallel cells.
+
+    Two cells with two threads each on two cores run slower together than one after the other
+    (measured: 100 MAT steps 0.53 s/step alone, 0.69 s/step each as two one-thread jobs, so 1.5x
+    the throughput); a user's own OMP_NUM_THREADS wins.
+    """
+    env = dict(os.environ if environ is None else environ)
+    if jobs > 1 and "OMP_NUM_THREADS" not in env:
+        env["OMP_NUM_THREADS"] = str(max(1, (cores or os.cpu_count() or 1) // jobs))
+    return env
 
 
 def _record(run: Path, status: str, error: str, seconds: float, spec: CellSpec) -> None:

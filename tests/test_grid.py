@@ -80,3 +80,13 @@ def test_interrupted_grid_resumes_without_redoing_finished_cells(tiny_alfred, tm
     assert {p: p.stat().st_mtime_ns for p in first.rglob("*") if p.is_file()} == kept
     assert (second / "eval" / "valid_unseen" / "results.json").is_file()
     assert (out / "logs" / "hlsm-s0.log").read_text().count("$ alfredmat train") == 1
+
+
+def test_parallel_cells_share_the_cores_out():
+    from alfredmat.grid import child_env
+
+    assert child_env(2, {}, cores=2)["OMP_NUM_THREADS"] == "1"
+    assert child_env(2, {}, cores=8)["OMP_NUM_THREADS"] == "4"
+    assert child_env(4, {}, cores=2)["OMP_NUM_THREADS"] == "1"
+    assert "OMP_NUM_THREADS" not in child_env(1, {}, cores=2)
+    assert child_env(2, {"OMP_NUM_THREADS": "3"}, cores=2)["OMP_NUM_THREADS"] == "3"

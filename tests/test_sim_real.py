@@ -201,3 +201,18 @@ def test_expert_replay_train_is_perfect(alfred_root_train: Path, tmp_path: Path)
     assert res["results"]["all"]["success"]["num_evals"] == 21023
     assert [f["trial"] for f in res["failures"] if f["trial"] not in KNOWN_DATA_ERRORS] == []
     assert res["results"]["all"]["goal_condition_success"]["goal_condition_success_rate"] == 1.0
+
+
+def test_every_kth_episode_spreads_over_the_split(alfred_root: Path) -> None:
+    from alfredmat.alfred.splits import AlfredRoot
+    from alfredmat.sim.evaluate import select_episodes
+
+    eps = AlfredRoot.find(str(alfred_root)).episodes("valid_unseen")
+    sub = select_episodes(eps, every=2)
+    assert len(sub) == 411 and sub[1] == eps[2]
+    assert {e.task.split("-")[0] for e in sub} == {e.task.split("-")[0] for e in eps}  # all 7 task types
+    assert {e.task.split("/")[0].rsplit("-", 1)[-1] for e in sub} == {e.task.split("/")[0].rsplit("-", 1)[-1]
+                                                                     for e in eps}  # all scenes
+    assert select_episodes(eps, every=3, limit=5) == eps[0:15:3]
+    with pytest.raises(ValueError, match="every"):
+        EvalConfig(str(alfred_root), "unseen", "x", every=0)

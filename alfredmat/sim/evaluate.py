@@ -49,7 +49,9 @@ class EvalConfig:
         shards: the split's shard directory for the teacher-forced F1; default: next to the run's
             training shards.
         device: where the model runs (cpu | cuda).
-        limit: evaluate only the first N episodes of the split.
+        limit: evaluate only the first N episodes of the split (after `every`).
+        every: evaluate every K-th episode of the split: a subset spread over its scenes and task
+            types (the split lists the trials grouped, so its first N are not representative).
         max_subgoals: stop each episode after K subgoals (partial final states).
         dump_states: write states/<task_id>_<repeat_idx>.json (design.md contract).
         expert_nav: "expert" walks to the expert's dead-reckoned poses, "computed" lets the world choose.
@@ -71,6 +73,7 @@ class EvalConfig:
     seed: int = 0
     shards: str | None = None
     device: str = "cpu"
+    every: int = 1
 
     def __post_init__(self) -> None:
         split = SPLIT_ALIASES.get(self.split, self.split)
@@ -87,6 +90,8 @@ class EvalConfig:
             raise ValueError(f"EvalConfig.expert_nav={self.expert_nav!r}: expected one of {EXPERT_NAV}")
         if self.limit is not None and self.limit < 0:
             raise ValueError(f"EvalConfig.limit={self.limit}: must be >= 0")
+        if self.every < 1:
+            raise ValueError(f"EvalConfig.every={self.every}: must be >= 1")
         if self.max_subgoals is not None:
             object.__setattr__(self, "limits", Limits(**{**asdict(self.limits), "max_subgoals": self.max_subgoals}))
 
@@ -95,6 +100,7 @@ class EvalConfig:
         d = asdict(self)
         d.pop("out")
         d.pop("limit")
+        d.pop("every")
         return d
 
 
@@ -152,7 +158,7 @@ def run(cfg: EvalConfig, progress: Callable[[int, int], Any] | None = None) -> d
     ar = AlfredRoot.find(cfg.alfred_root)
     rundir = RunDir(Path(cfg.out))
     rundir.record(cfg.identity(), asdict(cfg))
-    episodes = ar.episodes(cfg.split)[: cfg.limit] if cfg.limit is not None else ar.episodes(cfg.split)
+    episodes = select_episodes(ar.episodes(cfg.split), cfg.every, cfg.limit)
     done = rundir.finished()
     todo = [e for e in episodes if (e.task, e.repeat_idx) not in done]
     states = rundir.path / "states" if cfg.dump_states else None
@@ -174,6 +180,12 @@ def run(cfg: EvalConfig, progress: Callable[[int, int], Any] | None = None) -> d
         res.update(_teacher_forced(cfg, rundir.path))
     RunDir.write_json(rundir.path / "results.json", res)
     return res
+
+
+def select_episodes(episodes: list, every: int = 1, limit: int | None = None) -> list:
+    """Every `every`-th episode, then the first `limit` of those."""
+    chosen = episodes[::every]
+    return chosen[:limit] if limit is not None else chosen
 
 
 def shards_for(cfg: EvalConfig) -> Path | None:
