@@ -317,7 +317,9 @@ def grid(
     alpha: str = typer.Option("7", help="Comma-separated alphas."),
     adv_optimizer: str = typer.Option("mat", help="Comma-separated optimisers: mat, villa, reference."),
     seeds: str = typer.Option("0", help="Comma-separated seeds."),
-    jobs: int = typer.Option(1, help="Cells run in parallel."),
+    step: str = typer.Option("scaled", help="Comma-separated MAT steps: scaled (η × unit direction), literal "
+                                            "(the paper's unit step); crossed with every cell."),
+    jobs: int = typer.Option(1, help="Cells run in parallel; the cores are shared out between them."),
     train_args: str = typer.Option("", help="Extra `alfredmat train` options, quoted."),
     eval_args: str = typer.Option("", help="Extra `alfredmat eval` options, quoted."),
     dry_run: bool = typer.Option(False, help="Print every cell's commands and states; run nothing."),
@@ -341,7 +343,8 @@ def grid(
             cells += cells_from_axes(perturb, [int(a) for a in split_list(alpha)], list(split_list(adv_optimizer)))
         cfg = GridConfig(out, shards, alfred_root, cells, extra.get("seeds") or tuple(int(x) for x in split_list(seeds)),
                          jobs, tuple(extra.get("train_args", ())) + tuple(shlex.split(train_args)),
-                         tuple(extra.get("eval_args", ())) + tuple(shlex.split(eval_args)), dry_run)
+                         tuple(extra.get("eval_args", ())) + tuple(shlex.split(eval_args)), dry_run,
+                         steps=extra.get("steps") or tuple(split_list(step)))
         results = run_grid(cfg)
     except ValueError as e:
         fail(str(e))

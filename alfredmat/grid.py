@@ -44,6 +44,7 @@ PRESETS: dict[str, list[dict]] = {
     "paper-alpha": [{"perturb": "l,g,s", "alpha": a, "optimizer": "mat"} for a in (3, 5, 7, 9, 11)],
 }
 EVAL_SPLITS = ("valid_seen", "valid_unseen")
+STEPS = ("scaled", "literal")  # MAT's step: η × unit direction (default), or the paper's literal unit step
 
 
 @dataclass(frozen=True)
@@ -54,13 +55,15 @@ class CellSpec:
     alpha: int
     optimizer: str
     seed: int
+    step: str = "scaled"
 
     @property
     def name(self) -> str:
         """Directory name: readable and unique within a grid."""
         p = self.perturb.replace(",", "") if self.perturb != "none" else "none"
         head = "hlsm" if self.perturb == "none" else f"{self.optimizer}-{p}-a{self.alpha}"
-        return f"{head}-s{self.seed}"
+        unit = "-unit" if self.step == "literal" and self.perturb != "none" else ""
+        return f"{head}{unit}-s{self.seed}"
 
 
 @dataclass
@@ -77,19 +80,24 @@ class GridConfig:
     eval_args: tuple[str, ...] = ()
     dry_run: bool = False
     show_table: bool = True
+    steps: tuple[str, ...] = ("scaled",)  # crossed with every cell (`--step scaled,literal`)
 
     def __post_init__(self) -> None:
         if self.jobs < 1:
             raise ValueError(f"jobs: must be at least 1, got {self.jobs}")
         if not self.cells:
             raise ValueError("the grid has no cells: give --preset, --spec or --perturb/--alpha")
+        bad = [s for s in self.steps if s not in STEPS]
+        if bad or not self.steps:
+            raise ValueError(f"step: expected some of {', '.join(STEPS)}, got {', '.join(self.steps) or 'none'}")
 
     def specs(self) -> list[CellSpec]:
         """Every cell, seeds innermost; duplicates removed (the baseline ignores α and optimiser)."""
         out: dict[str, CellSpec] = {}
-        for c, seed in itertools.product(self.cells, self.seeds):
+        for c, step, seed in itertools.product(self.cells, self.steps, self.seeds):
             none = c["perturb"] == "none"
-            spec = CellSpec(c["perturb"], 0 if none else int(c["alpha"]), "mat" if none else c["optimizer"], seed)
+            spec = CellSpec(c["perturb"], 0 if none else int(c["alpha"]), "mat" if none else c["optimizer"], seed,
+                            "scaled" if none else step)
             out.setdefault(spec.name, spec)
         return list(out.values())
 
@@ -100,7 +108,7 @@ def cells_from_axes(perturbs: list[str], alphas: list[int], optimizers: list[str
 
 
 def read_spec(path: str) -> dict:
-    """A grid spec TOML: [grid] perturb/alpha/adv_optimizer/seeds lists or preset; [train]/[eval] args."""
+    """A grid spec TOML: [grid] perturb/alpha/adv_optimizer/step/seeds lists or preset; [train]/[eval] args."""
     try:
         raw = tomllib.loads(Path(path).read_text())
     except (OSError, tomllib.TOMLDecodeError) as e:
@@ -111,6 +119,7 @@ def read_spec(path: str) -> dict:
         cells += cells_from_axes(list(g["perturb"]), [int(a) for a in g.get("alpha", [7])],
                                  list(g.get("adv_optimizer", ["mat"])))
     return {"cells": cells, "seeds": tuple(int(s) for s in g.get("seeds", [0])),
+            "steps": tuple(str(s) for s in g.get("step", [])),
             "train_args": tuple(str(a) for a in raw.get("train", {}).get("args", [])),
             "eval_args": tuple(str(a) for a in raw.get("eval", {}).get("args", []))}
 
@@ -123,6 +132,8 @@ def cell_commands(cfg: GridConfig, spec: CellSpec, resume: bool) -> list[list[st
              "--seed", str(spec.seed)]
     if spec.perturb != "none":
         train += ["--alpha", str(spec.alpha), "--adv-optimizer", spec.optimizer]
+        if spec.step == "literal":
+            train.append("--literal-step")
     train += list(cfg.train_args) + (["--resume"] if resume else [])
     evals = [["alfredmat", "eval", "--run", run, "--split", s.removeprefix("valid_"), "--alfred-root",
               cfg.alfred_root, *cfg.eval_args] for s in EVAL_SPLITS]

@@ -34,11 +34,12 @@ class ReportError(ValueError):
 
 @dataclass(frozen=True)
 class Condition:
-    """What distinguishes a table row: the perturbation set, the optimiser and α."""
+    """What distinguishes a table row: the perturbation set, the optimiser, α and the step rule."""
 
     perturb: str
     optimizer: str
     alpha: int
+    step: str = "scaled"  # scaled: η × unit direction; literal: the paper's unit step (`--literal-step`)
 
     @property
     def label(self) -> str:
@@ -47,7 +48,8 @@ class Condition:
             return "HLSM (no perturbation)"
         opt = {"mat": "MAT", "villa": "VILLA update", "reference": "MAT (reference code)"}.get(self.optimizer,
                                                                                               self.optimizer)
-        return f"{opt} δ={{{self.perturb}}} α={self.alpha}"
+        unit = ", unit step" if self.step == "literal" else ""
+        return f"{opt} δ={{{self.perturb}}} α={self.alpha}{unit}"
 
 
 @dataclass
@@ -70,6 +72,7 @@ class Run:
     condition: Condition
     seed: int
     splits: dict[str, SplitOutcome]
+    settings: dict[str, str] = field(default_factory=dict)
 
 
 # --- reading -------------------------------------------------------------------------------------
@@ -83,6 +86,35 @@ def _find(d: dict, key: str, default=None):
             if got is not None:
                 return got
     return default
+
+
+# Settings that name the row or the seed, or that say where things were, not how they were made.
+_NOT_SETTINGS = {"out", "seed", "progress", "data.shards", "data.workers", "adversarial.perturb",
+                 "adversarial.alpha", "adversarial.optimizer", "adversarial.literal_step"}
+_EVAL_SETTINGS = ("policy", "every", "limit", "sample", "max_subgoals", "expert_nav")
+
+
+def _flatten(d: dict, prefix: str = "") -> dict[str, str]:
+    out: dict[str, str] = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = ",".join(map(str, v)) if isinstance(v, list) else str(v)
+    return out
+
+
+def _settings(cfg: dict, run_dir: Path) -> dict[str, str]:
+    """The run's training settings (flattened config.toml) and its evaluation's subset options."""
+    flat = {k: v for k, v in _flatten(cfg).items() if k not in _NOT_SETTINGS and not k.startswith("record.")}
+    ev = run_dir / "eval" / "valid_unseen" / "config.toml"
+    if ev.is_file():
+        try:
+            eval_cfg = tomllib.loads(ev.read_text())
+        except tomllib.TOMLDecodeError as e:
+            raise ReportError(f"{ev}: cannot read ({e})") from None
+        flat.update({f"eval.{k}": str(eval_cfg[k]) for k in _EVAL_SETTINGS if k in eval_cfg})
+    return flat
 
 
 def _norm_perturb(value) -> str:
@@ -104,8 +136,10 @@ def read_run(run_dir: str | Path) -> Run:
     except (OSError, tomllib.TOMLDecodeError) as e:
         raise ReportError(f"{cfg_path}: cannot read ({e})") from None
     perturb = _norm_perturb(_find(cfg, "perturb", "none"))
-    cond = Condition(perturb, str(_find(cfg, "adv_optimizer", "mat")) if perturb != "none" else "-",
-                     int(_find(cfg, "alpha", 0)) if perturb != "none" else 0)
+    optimizer = cfg.get("adversarial", {}).get("optimizer") or _find(cfg, "adv_optimizer", "mat")
+    literal = perturb != "none" and bool(cfg.get("adversarial", {}).get("literal_step", False))
+    cond = Condition(perturb, str(optimizer) if perturb != "none" else "-",
+                     int(_find(cfg, "alpha", 0)) if perturb != "none" else 0, "literal" if literal else "scaled")
     splits = {}
     for split in SPLITS:
         res = run_dir / "eval" / split / "results.json"
@@ -113,7 +147,7 @@ def read_run(run_dir: str | Path) -> Run:
             splits[split] = _read_results(res)
     if not splits:
         raise ReportError(f"{run_dir}: no eval/<split>/results.json")
-    return Run(str(run_dir), cond, int(_find(cfg, "seed", 0)), splits)
+    return Run(str(run_dir), cond, int(_find(cfg, "seed", 0)), splits, _settings(cfg, run_dir))
 
 
 def _read_results(path: Path) -> SplitOutcome:
@@ -210,10 +244,13 @@ class Report:
     rows: list[Row]
     episodes: dict[str, int]
     best: dict[tuple[str, str], set[Condition]]  # every row whose mean ties the column's best
+    shared: dict[str, str] = field(default_factory=dict)  # settings every run has in common
+    varying: list[str] = field(default_factory=list)  # settings that differ beyond row and seed
 
 
 def _sort_key(c: Condition) -> tuple:
-    return (c.perturb != "none", c.perturb != "l,g,s", c.optimizer != "mat", -len(c.perturb), c.perturb, c.alpha)
+    return (c.perturb != "none", c.step != "scaled", c.perturb != "l,g,s", c.optimizer != "mat", -len(c.perturb), c.perturb,
+            c.alpha)
 
 
 def build_report(run_dirs: list[str | Path]) -> Report:
@@ -233,7 +270,10 @@ def build_report(run_dirs: list[str | Path]) -> Report:
             if rows and s in idx:
                 top = max(r.cells[s][m].mean for r in rows)
                 best[(s, m)] = {r.condition for r in rows if r.cells[s][m].mean >= top - 1e-12}
-    return Report(rows, {s: len(keys[s]) for s in splits}, best)
+    all_keys = sorted(set().union(*(r.settings for r in runs))) if runs else []
+    values = {k: {r.settings.get(k, "—") for r in runs} for k in all_keys}
+    shared = {k: next(iter(v)) for k, v in values.items() if len(v) == 1}
+    return Report(rows, {s: len(keys[s]) for s in splits}, best, shared, [k for k, v in values.items() if len(v) > 1])
 
 
 def _row(cond: Condition, runs: list[Run], base: list[Run] | None, splits: list[str], keys: dict, idx: dict) -> Row:
@@ -292,8 +332,21 @@ def render_markdown(rep: Report) -> str:
             cols.append(f"{100 * d[0]:+.1f} [{100 * d[1]:+.1f}, {100 * d[2]:+.1f}] (p={d[3]:.2f})" if d else "—")
         out.write("| " + " | ".join(cols) + " |\n")
     out.write("\nEpisodes: " + ", ".join(f"{_SPLIT_NAMES[s]} {n}" for s, n in rep.episodes.items()) + "\n")
+    out.write(_settings_markdown(rep))
     out.write(_f1_markdown(rep))
     out.write(_task_type_markdown(rep))
+    return out.getvalue()
+
+
+def _settings_markdown(rep: Report) -> str:
+    """What every run shares (so a table is never read without its scale), and what else varies."""
+    out = io.StringIO()
+    if rep.shared:
+        out.write("\n<details><summary>Settings of every run (config.toml, and the evaluation's episode subset)"
+                  "</summary>\n\n" + ", ".join(f"`{k}={v}`" for k, v in rep.shared.items()) + "\n\n</details>\n")
+    if rep.varying:
+        out.write("\n**Runs also differ in** (beyond method and seed): " + ", ".join(f"`{k}`" for k in rep.varying)
+                  + "; rows may not be comparable.\n")
     return out.getvalue()
 
 
@@ -328,7 +381,7 @@ def render_csv(rep: Report) -> str:
     """Table 3 in long form: one line per (row, split, metric)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["method", "perturb", "optimizer", "alpha", "seeds", "split", "metric", "mean", "std", "ci_lo",
+    w.writerow(["method", "perturb", "optimizer", "alpha", "step", "seeds", "split", "metric", "mean", "std", "ci_lo",
                 "ci_hi", "delta_sr", "delta_lo", "delta_hi", "delta_p"])
     for r in rep.rows:
         c = r.condition
@@ -336,7 +389,7 @@ def render_csv(rep: Report) -> str:
             for m, cell in metrics.items():
                 d = r.delta.get(s) if m == "SR" else None
                 delta = [f"{x:.6f}" for x in d] if d else ["", "", "", ""]
-                w.writerow([c.label, c.perturb, c.optimizer, c.alpha, cell.n_seeds, s, m, f"{cell.mean:.6f}",
+                w.writerow([c.label, c.perturb, c.optimizer, c.alpha, c.step, cell.n_seeds, s, m, f"{cell.mean:.6f}",
                             f"{cell.std:.6f}", f"{cell.lo:.6f}", f"{cell.hi:.6f}", *delta])
     return buf.getvalue()
 
@@ -361,29 +414,38 @@ def render_tex(rep: Report) -> str:
 
 
 def plot_alpha(rep: Report, path: Path) -> bool:
-    """Fig. 4 analog: SR against α for MAT on δ={l,g,s}, with std error bars; False if no α sweep."""
-    rows = sorted((r for r in rep.rows if r.condition.perturb == "l,g,s" and r.condition.optimizer == "mat"),
-                  key=lambda r: r.condition.alpha)
-    if len(rows) < 2:
+    """Fig. 4 analog: SR against α for MAT on δ={l,g,s} (one line per split and step rule), std error
+    bars, the HLSM baseline dashed; False if there is no α sweep."""
+    sweep = [r for r in rep.rows if r.condition.perturb == "l,g,s" and r.condition.optimizer == "mat"]
+    steps = sorted({r.condition.step for r in sweep})
+    if len({r.condition.alpha for r in sweep}) < 2:
         return False
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5, 3.5), dpi=120)
-    alphas = [r.condition.alpha for r in rows]
+    fig, ax = plt.subplots(figsize=(5.5, 3.8), dpi=120)
+    base = next((r for r in rep.rows if r.condition.perturb == "none"), None)
+    colours = iter(plt.rcParams["axes.prop_cycle"].by_key()["color"])
     for split, marker in (("valid_unseen", "o"), ("valid_seen", "s")):
         if split not in rep.episodes:
             continue
-        mean = [100 * r.cells[split]["SR"].mean for r in rows]
-        std = [100 * r.cells[split]["SR"].std for r in rows]
-        ax.errorbar(alphas, mean, yerr=std, marker=marker, capsize=3, label=_SPLIT_NAMES[split])
+        for step in steps:
+            rows = sorted((r for r in sweep if r.condition.step == step), key=lambda r: r.condition.alpha)
+            colour = next(colours)
+            label = _SPLIT_NAMES[split] + (f" ({step} step)" if len(steps) > 1 else "")
+            ax.errorbar([r.condition.alpha for r in rows], [100 * r.cells[split]["SR"].mean for r in rows],
+                        yerr=[100 * r.cells[split]["SR"].std for r in rows], marker=marker, capsize=3,
+                        color=colour, label=label)
+        if base is not None:
+            ax.axhline(100 * base.cells[split]["SR"].mean, ls="--", lw=1, color=colour,
+                       label=f"HLSM, {_SPLIT_NAMES[split]}")
     ax.set_xlabel("α (adversarial steps)")
     ax.set_ylabel("SR (%)")
-    ax.set_xticks(alphas)
+    ax.set_xticks(sorted({r.condition.alpha for r in sweep}))
     ax.grid(alpha=0.3)
-    ax.legend()
+    ax.legend(fontsize=7)
     ax.set_title("SR against α (mean ± std over seeds)")
     fig.tight_layout()
     fig.savefig(path, metadata={"Software": None})

@@ -90,3 +90,13 @@ def test_parallel_cells_share_the_cores_out():
     assert child_env(4, {}, cores=2)["OMP_NUM_THREADS"] == "1"
     assert "OMP_NUM_THREADS" not in child_env(1, {}, cores=2)
     assert child_env(2, {"OMP_NUM_THREADS": "3"}, cores=2)["OMP_NUM_THREADS"] == "3"
+
+
+def test_step_axis_names_cells_and_passes_the_flag(tmp_path):
+    cfg = GridConfig(str(tmp_path), "s", "r", PRESETS["paper-table3"][:2], (0,), steps=("scaled", "literal"))
+    names = [s.name for s in cfg.specs()]
+    assert names == ["hlsm-s0", "mat-lgs-a7-s0", "mat-lgs-a7-unit-s0"]  # the baseline has no step
+    train = cell_commands(cfg, cfg.specs()[2], resume=False)[0]
+    assert "--literal-step" in train and "--literal-step" not in cell_commands(cfg, cfg.specs()[1], False)[0]
+    with pytest.raises(ValueError, match="step"):
+        GridConfig(str(tmp_path), "s", "r", PRESETS["paper-alpha"], (0,), steps=("unit",))

@@ -15,12 +15,13 @@ TYPES = ["pick_and_place_simple", "look_at_obj_in_light"]
 
 
 def make_run(root: Path, name: str, perturb: str, alpha: int, seed: int, successes: list[int],
-             optimizer: str = "mat") -> Path:
+             optimizer: str = "mat", lm: str = "tiny", literal: bool = False) -> Path:
     """A run directory with config.toml and valid_seen/valid_unseen results in ALFRED's layout."""
     d = root / name
     (d / "eval").mkdir(parents=True)
     (d / "config.toml").write_text(
-        f'seed = {seed}\n[adversarial]\nperturb = "{perturb}"\nalpha = {alpha}\nadv_optimizer = "{optimizer}"\n')
+        f'seed = {seed}\nepochs = 1\n[lm]\nname = "{lm}"\n[adversarial]\nperturb = "{perturb}"\nalpha = {alpha}\n'
+        f'optimizer = "{optimizer}"\nliteral_step = {str(literal).lower()}\n[record]\nargv = "train --seed {seed}"\n')  # train's config.toml layout
     for split in ("valid_seen", "valid_unseen"):
         res = {"successes": [], "failures": [], "per_subgoal_f1": {"PickupObject": 0.5 + 0.1 * seed}}
         for i, ok in enumerate(successes):
@@ -94,3 +95,23 @@ def test_bad_run_dir_is_named(tmp_path):
         read_run(tmp_path / "x")
     with pytest.raises(ReportError, match="unknown format"):
         write_report([], tmp_path / "o", ("pdf",))
+
+
+def test_optimizer_settings_and_differences(tmp_path):
+    runs = [make_run(tmp_path, "b", "none", 0, 0, [1, 0]), make_run(tmp_path, "m", "l,g,s", 7, 0, [1, 1]),
+            make_run(tmp_path, "v", "l,g,s", 7, 0, [0, 1], optimizer="villa")]
+    rep = build_report(runs)
+    assert [r.condition.optimizer for r in rep.rows] == ["-", "mat", "villa"]
+    assert rep.shared == {"epochs": "1", "lm.name": "tiny"} and rep.varying == []
+    assert "`lm.name=tiny`" in render_markdown(rep)
+    rep = build_report(runs + [make_run(tmp_path, "w", "l,g,s", 7, 1, [0, 1], lm="bert-base-uncased")])
+    assert rep.varying == ["lm.name"] and "Runs also differ in" in render_markdown(rep)
+
+
+def test_literal_step_runs_are_their_own_rows(tmp_path):
+    runs = [make_run(tmp_path, "b", "none", 0, 0, [1, 0]), make_run(tmp_path, "m", "l,g,s", 7, 0, [1, 1]),
+            make_run(tmp_path, "u", "l,g,s", 7, 0, [0, 1], literal=True)]
+    rep = build_report(runs)
+    assert [r.condition.label for r in rep.rows] == ["HLSM (no perturbation)", "MAT δ={l,g,s} α=7",
+                                                     "MAT δ={l,g,s} α=7, unit step"]
+    assert rep.varying == []
