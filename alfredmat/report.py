@@ -235,6 +235,7 @@ class Row:
     f1: dict[str, float]
     f1_support: dict[str, int]
     sr_by_type: dict[str, float]
+    f1_std: dict[str, float] = field(default_factory=dict)  # over seeds (0 with one seed)
 
 
 @dataclass
@@ -286,6 +287,7 @@ def _row(cond: Condition, runs: list[Run], base: list[Run] | None, splits: list[
             delta[s] = _paired_delta(runs, base, s, keys[s], idx[s])
     f1_split = "valid_unseen" if "valid_unseen" in splits else (splits[0] if splits else None)
     f1: dict[str, float] = {}
+    f1_std: dict[str, float] = {}
     support: dict[str, int] = {}
     sr_type: dict[str, float] = {}
     if f1_split:
@@ -294,12 +296,13 @@ def _row(cond: Condition, runs: list[Run], base: list[Run] | None, splits: list[
             vals = [o.f1[t] for o in outs if t in o.f1]
             if vals:
                 f1[t] = float(np.mean(vals))
+                f1_std[t] = float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0
                 support[t] = outs[0].f1_support.get(t, 0)
         for tt in TASK_TYPES:
             ks = [k for k in keys[f1_split] if outs[0].task_type.get(k) == tt]
             if ks:
                 sr_type[tt] = float(np.mean([[o.success[k] for k in ks] for o in outs]))
-    return Row(cond, runs, cells, delta, f1, support, sr_type)
+    return Row(cond, runs, cells, delta, f1, support, sr_type, f1_std)
 
 
 # --- rendering -----------------------------------------------------------------------------------
@@ -355,13 +358,18 @@ def _f1_markdown(rep: Report) -> str:
     if not rows:
         return ""
     out = io.StringIO()
-    out.write("\n## Table 4 analog: teacher-forced subgoal-type F1 (valid unseen, mean over seeds)\n\n")
+    out.write("\n## Table 4 analog: teacher-forced subgoal-type F1 (valid unseen, mean ± std over seeds)\n\n")
     out.write("| method | " + " | ".join(INTERACTIONS) + " |\n|" + "---|" * (len(INTERACTIONS) + 1) + "\n")
     out.write("| ground-truth count | " + " | ".join(str(rows[0].f1_support.get(t, "")) for t in INTERACTIONS) + " |\n")
     for r in rows:
-        out.write(f"| {r.condition.label} | " + " | ".join(f"{r.f1[t]:.3f}" if t in r.f1 else "—"
-                                                          for t in INTERACTIONS) + " |\n")
+        out.write(f"| {r.condition.label} | " + " | ".join(_f1_text(r, t) for t in INTERACTIONS) + " |\n")
     return out.getvalue()
+
+
+def _f1_text(r: Row, t: str) -> str:
+    if t not in r.f1:
+        return "—"
+    return f"{r.f1[t]:.3f} ± {r.f1_std[t]:.3f}" if len(r.runs) > 1 else f"{r.f1[t]:.3f}"
 
 
 def _task_type_markdown(rep: Report) -> str:

@@ -87,6 +87,7 @@ def test_report_of_copied_runs_is_identical(grid, tmp_path):
 def test_markdown_marks_best_and_f1(grid):
     md = render_markdown(build_report(grid))
     assert "**" in md and "Table 4 analog" in md and "ground-truth count | 10" in md
+    assert "| 0.600 ± 0.100 |" in md  # PickupObject F1 0.5, 0.6, 0.7 over the three seeds
 
 
 def test_bad_run_dir_is_named(tmp_path):
