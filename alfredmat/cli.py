@@ -109,10 +109,13 @@ def report(
     """The paper's tables (Table 3 and 4 analogs, SR per task type) and the SR-vs-alpha plot."""
     from alfredmat.report import ReportError, write_report
 
+    skipped: list[str] = []
     try:
-        files = write_report(run_dirs, out, split_list(format))
+        files = write_report(run_dirs, out, split_list(format), skipped)
     except ReportError as e:
         fail(str(e))
+    for why in skipped:
+        typer.echo(f"alfredmat report: left out {why}", err=True)
     for f in files:
         typer.echo(str(f))
 

@@ -4,8 +4,9 @@
 
 Reads each run's `config.toml` (method settings) and `eval/<split>/results.json` (per-episode
 outcomes, ALFRED's layout); groups runs that differ only by seed; writes the Table 3 analog
-(mean ± std over seeds, a 95% bootstrap interval over episodes, the best per column marked, and a
-paired bootstrap of the SR difference against the HLSM baseline on the same episodes), the Fig. 4
+(mean ± std over seeds, a 95% bootstrap interval over seeds and episodes, the best per column
+marked, and a paired bootstrap of the SR and GC differences against the HLSM baseline on the same
+episodes), the Fig. 4
 analog (SR against α, PNG), the Table 4 analog (ground-truth counts and F1 per subgoal type) and SR
 per task type.
 """
@@ -184,9 +185,21 @@ def _boot_indices(n: int, seed: int = 0) -> np.ndarray:
     return np.random.default_rng(seed).integers(0, n, size=(BOOTSTRAP, n))
 
 
+def _resampled(m: np.ndarray, idx: np.ndarray, stream: int) -> np.ndarray:
+    """(replicates × episodes): each replicate draws the seeds with replacement, averages each
+    episode over them, then takes the replicate's episode draw `idx`.
+
+    Resampling both levels makes an interval cover the seed-to-seed spread of training as well as
+    the finite evaluation set; an episode-only bootstrap of seed-averaged outcomes is several times
+    narrower than the spread between seeds, and would call noise a difference.
+    """
+    seeds = np.random.default_rng(stream).integers(0, m.shape[0], size=(idx.shape[0], m.shape[0]))
+    return np.take_along_axis(m[seeds].mean(1), idx, axis=1)
+
+
 @dataclass
 class Cell:
-    """One metric of one row: mean and std over seeds, bootstrap interval over episodes."""
+    """One metric of one row: mean and std over seeds, bootstrap interval over seeds and episodes."""
 
     mean: float
     std: float
@@ -202,8 +215,9 @@ class Cell:
 def _cells(runs: list[Run], split: str, keys: list, idx: np.ndarray) -> dict[str, Cell]:
     s, c, t = _episode_matrix(runs, split, keys)
     sr_seed, gc_seed = s.mean(1), c.sum(1) / np.maximum(t.sum(1), 1)
-    sr_boot = s[:, idx].mean(2).mean(0)
-    gc_boot = (c[:, idx].sum(2) / np.maximum(t[:, idx].sum(2), 1)).mean(0)
+    tot = np.maximum(t[0][idx].sum(1), 1)  # every run has the same episodes, hence the same totals
+    sr_boot = _resampled(s, idx, 1).mean(1)
+    gc_boot = _resampled(c, idx, 1).sum(1) / tot
     out = {}
     for name, per_seed, boot in (("SR", sr_seed, sr_boot), ("GC", gc_seed, gc_boot)):
         lo, hi = np.percentile(boot, [2.5, 97.5])
@@ -212,15 +226,28 @@ def _cells(runs: list[Run], split: str, keys: list, idx: np.ndarray) -> dict[str
     return out
 
 
-def _paired_delta(runs: list[Run], base: list[Run], split: str, keys: list, idx: np.ndarray) -> tuple[float, float, float, float]:
-    """SR(row) − SR(baseline) on the same episodes: Δ, 95% interval, two-sided bootstrap p."""
-    s = _episode_matrix(runs, split, keys)[0].mean(0)
-    b = _episode_matrix(base, split, keys)[0].mean(0)
-    d = s - b
-    boot = d[idx].mean(1)
-    lo, hi = np.percentile(boot, [2.5, 97.5])
-    p = min(1.0, 2 * min((boot <= 0).mean(), (boot >= 0).mean()))
-    return float(d.mean()), float(lo), float(hi), float(p)
+def _paired_delta(runs: list[Run], base: list[Run], split: str, keys: list,
+                  idx: np.ndarray) -> dict[str, tuple[float, float, float, float]]:
+    """Row − baseline on the same episodes, for SR and (pooled) GC: Δ, 95% interval, two-sided p.
+
+    Paired over episodes (both sides take the same episode draw) and resampled over each side's
+    seeds independently (a row's seed s and the baseline's seed s share nothing after step 1).
+    """
+    s, c, t = _episode_matrix(runs, split, keys)
+    bs, bc, _ = _episode_matrix(base, split, keys)
+    tot = t[0]
+    boot_tot = np.maximum(tot[idx].sum(1), 1)
+    out = {}
+    for name, row, ref in (("SR", s, bs), ("GC", c, bc)):
+        diff = _resampled(row, idx, 1).sum(1) - _resampled(ref, idx, 2).sum(1)
+        if name == "SR":
+            point, boot = float((row.mean(0) - ref.mean(0)).mean()), diff / idx.shape[1]
+        else:
+            point, boot = float((row.mean(0).sum() - ref.mean(0).sum()) / max(tot.sum(), 1)), diff / boot_tot
+        lo, hi = np.percentile(boot, [2.5, 97.5])
+        p = min(1.0, 2 * min((boot <= 0).mean(), (boot >= 0).mean()))
+        out[name] = (point, float(lo), float(hi), float(p))
+    return out
 
 
 # --- the report ----------------------------------------------------------------------------------
@@ -231,7 +258,7 @@ class Row:
     condition: Condition
     runs: list[Run]
     cells: dict[str, dict[str, Cell]]  # split → metric → cell
-    delta: dict[str, tuple[float, float, float, float]]  # split → SR difference vs baseline
+    delta: dict[str, dict[str, tuple[float, float, float, float]]]  # split → SR/GC → difference vs baseline
     f1: dict[str, float]
     f1_support: dict[str, int]
     sr_by_type: dict[str, float]
@@ -247,6 +274,7 @@ class Report:
     best: dict[tuple[str, str], set[Condition]]  # every row whose mean ties the column's best
     shared: dict[str, str] = field(default_factory=dict)  # settings every run has in common
     varying: list[str] = field(default_factory=list)  # settings that differ beyond row and seed
+    skipped: list[str] = field(default_factory=list)  # "DIR: reason" for run directories left out
 
 
 def _sort_key(c: Condition) -> tuple:
@@ -255,8 +283,20 @@ def _sort_key(c: Condition) -> tuple:
 
 
 def build_report(run_dirs: list[str | Path]) -> Report:
-    """Read the runs and compute every table; a pure function of the directories' files."""
-    runs = [read_run(d) for d in run_dirs]
+    """Read the runs and compute every table; a pure function of the directories' files.
+
+    A directory that cannot be read (a cell still training, a broken results file) is left out and
+    named in `skipped`, so a report of a running grid shows the finished cells.
+    """
+    runs, skipped = [], []
+    for d in run_dirs:
+        try:
+            runs.append(read_run(d))
+        except ReportError as e:
+            skipped.append(str(e))
+    if run_dirs and not runs:
+        raise ReportError(f"no readable run directory ({skipped[0]}" + (f", and {len(skipped) - 1} more)"
+                                                                       if len(skipped) > 1 else ")"))
     groups: dict[Condition, list[Run]] = {}
     for r in sorted(runs, key=lambda r: (r.path, r.seed)):
         groups.setdefault(r.condition, []).append(r)
@@ -274,7 +314,8 @@ def build_report(run_dirs: list[str | Path]) -> Report:
     all_keys = sorted(set().union(*(r.settings for r in runs))) if runs else []
     values = {k: {r.settings.get(k, "—") for r in runs} for k in all_keys}
     shared = {k: next(iter(v)) for k, v in values.items() if len(v) == 1}
-    return Report(rows, {s: len(keys[s]) for s in splits}, best, shared, [k for k, v in values.items() if len(v) > 1])
+    return Report(rows, {s: len(keys[s]) for s in splits}, best, shared, [k for k, v in values.items() if len(v) > 1],
+                  skipped)
 
 
 def _row(cond: Condition, runs: list[Run], base: list[Run] | None, splits: list[str], keys: dict, idx: dict) -> Row:
@@ -319,11 +360,12 @@ def render_markdown(rep: Report) -> str:
     splits = [s for s in SPLITS if s in rep.episodes]
     out = io.StringIO()
     out.write("## Table 3 analog: success rate (SR) and goal-condition rate (GC), %\n\n")
-    out.write("mean ± std over seeds [95% bootstrap interval over episodes]; **bold** = best mean in the column; "
-              "Δ SR = paired bootstrap difference to the baseline on the same episodes [95% interval] (p).\n\n")
+    out.write("mean ± std over seeds [95% bootstrap interval, seeds and episodes resampled]; **bold** = best mean in "
+              "the column; Δ = difference to the baseline on the same episodes [95% bootstrap interval, episodes "
+              "paired, each side's seeds resampled] (two-sided bootstrap p).\n\n")
     head = ["method", "seeds", "MAT", "δ_l", "δ_g", "δ_s"]
     for s in splits:
-        head += [f"{_SPLIT_NAMES[s]} SR", f"{_SPLIT_NAMES[s]} GC", f"{_SPLIT_NAMES[s]} Δ SR"]
+        head += [f"{_SPLIT_NAMES[s]} SR", f"{_SPLIT_NAMES[s]} GC", f"{_SPLIT_NAMES[s]} Δ SR", f"{_SPLIT_NAMES[s]} Δ GC"]
     out.write("| " + " | ".join(head) + " |\n|" + "---|" * len(head) + "\n")
     for r in rep.rows:
         cols = [r.condition.label, str(len(r.runs)), *_marks(r.condition)]
@@ -331,11 +373,14 @@ def render_markdown(rep: Report) -> str:
             for m in ("SR", "GC"):
                 txt = r.cells[s][m].text()
                 cols.append(f"**{txt}**" if r.condition in rep.best.get((s, m), ()) else txt)
-            d = r.delta.get(s)
-            cols.append(f"{100 * d[0]:+.1f} [{100 * d[1]:+.1f}, {100 * d[2]:+.1f}] (p={d[3]:.2f})" if d else "—")
+            for m in ("SR", "GC"):
+                d = r.delta.get(s, {}).get(m)
+                cols.append(f"{100 * d[0]:+.1f} [{100 * d[1]:+.1f}, {100 * d[2]:+.1f}] (p={d[3]:.2f})" if d else "—")
         out.write("| " + " | ".join(cols) + " |\n")
     out.write("\nEpisodes: " + ", ".join(f"{_SPLIT_NAMES[s]} {n}" for s, n in rep.episodes.items()) + "\n")
     out.write(_settings_markdown(rep))
+    if rep.skipped:
+        out.write("\n**Left out**: " + "; ".join(rep.skipped) + "\n")
     out.write(_f1_markdown(rep))
     out.write(_task_type_markdown(rep))
     return out.getvalue()
@@ -390,12 +435,12 @@ def render_csv(rep: Report) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["method", "perturb", "optimizer", "alpha", "step", "seeds", "split", "metric", "mean", "std", "ci_lo",
-                "ci_hi", "delta_sr", "delta_lo", "delta_hi", "delta_p"])
+                "ci_hi", "delta", "delta_lo", "delta_hi", "delta_p"])
     for r in rep.rows:
         c = r.condition
         for s, metrics in r.cells.items():
             for m, cell in metrics.items():
-                d = r.delta.get(s) if m == "SR" else None
+                d = r.delta.get(s, {}).get(m)
                 delta = [f"{x:.6f}" for x in d] if d else ["", "", "", ""]
                 w.writerow([c.label, c.perturb, c.optimizer, c.alpha, c.step, cell.n_seeds, s, m, f"{cell.mean:.6f}",
                             f"{cell.std:.6f}", f"{cell.lo:.6f}", f"{cell.hi:.6f}", *delta])
@@ -491,12 +536,15 @@ def plot_sr(rep: Report, path: Path) -> bool:
     return True
 
 
-def write_report(run_dirs: list[str | Path], out: str | Path, formats: tuple[str, ...] = FORMATS) -> list[Path]:
-    """Build and write the report; returns the files written."""
+def write_report(run_dirs: list[str | Path], out: str | Path, formats: tuple[str, ...] = FORMATS,
+                 skipped: list[str] | None = None) -> list[Path]:
+    """Build and write the report; returns the files written (and fills `skipped` with the runs left out)."""
     bad = [f for f in formats if f not in FORMATS]
     if bad:
         raise ReportError(f"unknown format {bad[0]!r} (choose from {', '.join(FORMATS)})")
     rep = build_report(run_dirs)
+    if skipped is not None:
+        skipped.extend(rep.skipped)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = []

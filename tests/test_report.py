@@ -52,7 +52,7 @@ def test_rows_group_seeds_and_compare_to_baseline(grid):
     base, _, mat7 = rep.rows
     cell = mat7.cells["valid_unseen"]["SR"]
     assert cell.lo <= cell.mean <= cell.hi and cell.std > 0
-    d, lo, hi, p = mat7.delta["valid_unseen"]
+    d, lo, hi, p = mat7.delta["valid_unseen"]["SR"]
     assert d > 0.3 and lo > 0 and p < 0.05
     assert rep.best[("valid_unseen", "SR")] == {mat7.condition}
     assert "valid_unseen" not in base.delta
@@ -66,6 +66,14 @@ def test_sr_and_gc_by_hand(tmp_path):
     assert cell["SR"].std == pytest.approx(np.std([0.5, 0.75], ddof=1))
     assert cell["GC"].mean == pytest.approx(((6 / 8) + (7 / 8)) / 2)  # pooled over episodes per seed
     assert rep.rows[0].sr_by_type["pick_and_place_simple"] == pytest.approx(0.5)
+
+
+def test_paired_gc_difference_by_hand(tmp_path):
+    runs = [make_run(tmp_path, "b", "none", 0, 0, [1, 0, 0, 0]), make_run(tmp_path, "m", "l,g,s", 7, 0, [1, 1, 0, 1])]
+    d = build_report(runs).rows[1].delta["valid_seen"]
+    assert d["SR"][0] == pytest.approx(0.5)
+    assert d["GC"][0] == pytest.approx((7 - 5) / 8)  # conditions met 2+2+1+2 against 2+1+1+1, of 8
+    assert d["GC"][1] <= d["GC"][0] <= d["GC"][2]
 
 
 def test_report_of_copied_runs_is_identical(grid, tmp_path):
@@ -116,3 +124,31 @@ def test_literal_step_runs_are_their_own_rows(tmp_path):
     assert [r.condition.label for r in rep.rows] == ["HLSM (no perturbation)", "MAT δ={l,g,s} α=7",
                                                      "MAT δ={l,g,s} α=7, unit step"]
     assert rep.varying == []
+
+
+def test_unfinished_or_broken_runs_are_left_out_and_named(grid, tmp_path):
+    (tmp_path / "training").mkdir()
+    (tmp_path / "training" / "config.toml").write_text('seed = 0\n[adversarial]\nperturb = "g,s"\nalpha = 7\n')
+    broken = make_run(tmp_path, "broken", "l,s", 7, 0, [1, 0])
+    (broken / "eval" / "valid_seen" / "results.json").write_text("{trunc")
+    skipped: list[str] = []
+    write_report([*grid, tmp_path / "training", broken], tmp_path / "out", ("md",), skipped)
+    assert len(skipped) == 2 and "no eval/<split>/results.json" in skipped[0] and "results.json" in skipped[1]
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert "**Left out**" in md and len(build_report(grid).rows) == 3
+    with pytest.raises(ReportError, match="no readable run directory"):
+        build_report([tmp_path / "training"])
+
+
+def test_intervals_cover_the_spread_between_seeds(tmp_path):
+    """Every MAT seed beats the baseline seed of the same number by 10 points, but seeds differ by 30:
+    a difference of 10 is inside the seed noise, and the interval must say so."""
+    def runs(prefix: str, perturb: str, rates: list[int]) -> list[Path]:
+        return [make_run(tmp_path, f"{prefix}{i}", perturb, 7, i, [1] * r + [0] * (100 - r)) for i, r in enumerate(rates)]
+
+    noisy = build_report(runs("b", "none", [20, 50, 80]) + runs("m", "l,g,s", [30, 60, 90]))
+    d, lo, hi, _ = noisy.rows[1].delta["valid_unseen"]["SR"]
+    assert d == pytest.approx(0.10) and lo < 0 < hi
+    steady = build_report(runs("sb", "none", [50, 50, 50]) + runs("sm", "l,g,s", [60, 60, 60]))
+    d, lo, hi, p = steady.rows[1].delta["valid_unseen"]["SR"]
+    assert d == pytest.approx(0.10) and lo > 0 and p < 0.05
