@@ -507,7 +507,8 @@ def plot_alpha(rep: Report, path: Path) -> bool:
 
 
 def plot_sr(rep: Report, path: Path) -> bool:
-    """SR of every row on each split, mean ± std over seeds (a bar chart); False if there is nothing."""
+    """SR and GC of every row on each split, mean ± std over seeds (bar charts, one panel per
+    metric: at small scale SR sits near zero and GC carries the signal); False if there is nothing."""
     splits = [s for s in SPLITS if s in rep.episodes]
     if not rep.rows or not splits:
         return False
@@ -515,21 +516,22 @@ def plot_sr(rep: Report, path: Path) -> bool:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
-    fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(rep.rows) + 2), 3.8), dpi=120)
+    fig, axes = plt.subplots(1, 2, figsize=(max(8, 1.6 * len(rep.rows) + 3), 4.2), dpi=120)
     x = np.arange(len(rep.rows))
     width = 0.8 / len(splits)
-    for k, split in enumerate(splits):
-        mean = [100 * r.cells[split]["SR"].mean for r in rep.rows]
-        std = [100 * r.cells[split]["SR"].std for r in rep.rows]
-        ax.bar(x + (k - (len(splits) - 1) / 2) * width, mean, width, yerr=std, capsize=3, label=_SPLIT_NAMES[split])
-    ax.set_xticks(x)
-    ax.set_xticklabels([r.condition.label for r in rep.rows], rotation=20, ha="right", fontsize=8)
-    ax.set_ylabel("SR (%)")
-    ax.set_title("Success rate (mean ± std over seeds)")
-    ax.grid(axis="y", alpha=0.3)
-    ax.legend()
+    for ax, metric, title in zip(axes, ("SR", "GC"), ("Success rate", "Goal conditions")):
+        for k, split in enumerate(splits):
+            mean = [100 * r.cells[split][metric].mean for r in rep.rows]
+            std = [100 * r.cells[split][metric].std for r in rep.rows]
+            ax.bar(x + (k - (len(splits) - 1) / 2) * width, mean, width, yerr=std, capsize=3,
+                   label=_SPLIT_NAMES[split])
+        ax.set_xticks(x)
+        ax.set_xticklabels([r.condition.label for r in rep.rows], rotation=25, ha="right", fontsize=7)
+        ax.set_ylabel(f"{metric} (%)")
+        ax.set_title(f"{title} (mean ± std over seeds)", fontsize=10)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, metadata={"Software": None})
     plt.close(fig)
