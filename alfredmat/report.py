@@ -297,10 +297,15 @@ def build_report(run_dirs: list[str | Path]) -> Report:
     if run_dirs and not runs:
         raise ReportError(f"no readable run directory ({skipped[0]}" + (f", and {len(skipped) - 1} more)"
                                                                        if len(skipped) > 1 else ")"))
+    splits = [s for s in SPLITS if any(s in r.splits for r in runs)]
+    for r in runs:  # e.g. a cell evaluated on seen but not yet on unseen: one run, not one split, goes
+        missing = ", ".join(f"eval/{s}/results.json" for s in splits if s not in r.splits)
+        if missing:
+            skipped.append(f"{r.path}: no {missing}")
+    runs = [r for r in runs if all(s in r.splits for s in splits)]
     groups: dict[Condition, list[Run]] = {}
     for r in sorted(runs, key=lambda r: (r.path, r.seed)):
         groups.setdefault(r.condition, []).append(r)
-    splits = [s for s in SPLITS if all(s in r.splits for r in runs)]
     keys = {s: sorted(set.intersection(*(set(r.splits[s].success) for r in runs))) for s in splits}
     idx = {s: _boot_indices(len(keys[s])) for s in splits if keys[s]}
     base = next((g for c, g in groups.items() if c.perturb == "none"), None)
@@ -403,12 +408,18 @@ def _f1_markdown(rep: Report) -> str:
     if not rows:
         return ""
     out = io.StringIO()
-    out.write("\n## Table 4 analog: teacher-forced subgoal-type F1 (valid unseen, mean ± std over seeds)\n\n")
+    out.write(f"\n## Table 4 analog: teacher-forced subgoal-type F1 ({_SPLIT_NAMES[_f1_split(rep)]}, "
+              "mean ± std over seeds)\n\n")
     out.write("| method | " + " | ".join(INTERACTIONS) + " |\n|" + "---|" * (len(INTERACTIONS) + 1) + "\n")
     out.write("| ground-truth count | " + " | ".join(str(rows[0].f1_support.get(t, "")) for t in INTERACTIONS) + " |\n")
     for r in rows:
         out.write(f"| {r.condition.label} | " + " | ".join(_f1_text(r, t) for t in INTERACTIONS) + " |\n")
     return out.getvalue()
+
+
+def _f1_split(rep: Report) -> str:
+    """The split of the per-type tables: valid unseen when the runs have it (as `_row` chooses)."""
+    return "valid_unseen" if "valid_unseen" in rep.episodes else next(iter(rep.episodes), "valid_unseen")
 
 
 def _f1_text(r: Row, t: str) -> str:
@@ -422,7 +433,7 @@ def _task_type_markdown(rep: Report) -> str:
     if not types:
         return ""
     out = io.StringIO()
-    out.write("\n## SR per task type (valid unseen, %, mean over seeds)\n\n")
+    out.write(f"\n## SR per task type ({_SPLIT_NAMES[_f1_split(rep)]}, %, mean over seeds)\n\n")
     out.write("| method | " + " | ".join(types) + " |\n|" + "---|" * (len(types) + 1) + "\n")
     for r in rep.rows:
         out.write(f"| {r.condition.label} | " + " | ".join(

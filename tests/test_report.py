@@ -152,3 +152,13 @@ def test_intervals_cover_the_spread_between_seeds(tmp_path):
     steady = build_report(runs("sb", "none", [50, 50, 50]) + runs("sm", "l,g,s", [60, 60, 60]))
     d, lo, hi, p = steady.rows[1].delta["valid_unseen"]["SR"]
     assert d == pytest.approx(0.10) and lo > 0 and p < 0.05
+
+
+def test_a_run_missing_one_split_is_left_out_not_the_split(grid, tmp_path):
+    half = make_run(tmp_path, "half", "g,s", 7, 0, [1, 0])
+    (half / "eval" / "valid_unseen" / "results.json").unlink()
+    skipped: list[str] = []
+    write_report([*grid, half], tmp_path / "out", ("md",), skipped)
+    assert skipped == [f"{half}: no eval/valid_unseen/results.json"]
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert "valid unseen SR" in md and "δ={g,s}" not in md.split("**Left out**")[0]
