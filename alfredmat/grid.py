@@ -214,8 +214,7 @@ def run_grid(cfg: GridConfig) -> dict[str, str]:
     specs = cfg.specs()
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out / "grid.json", json.dumps({"config": asdict(cfg), "cells": [s.name for s in specs]},
-                                                    indent=1, default=list) + "\n")
+    _record_invocation(out, cfg, specs)
     for spec in specs:
         resume = (out / "cells" / spec.name / "checkpoints" / "last").is_file()
         for cmd in cell_commands(cfg, spec, resume):
@@ -225,8 +224,21 @@ def run_grid(cfg: GridConfig) -> dict[str, str]:
     states = {s.name: cell_state(cfg, s) for s in specs}
     with _live_table(states, cfg.show_table), ThreadPoolExecutor(max_workers=cfg.jobs) as pool:
         results = dict(zip([s.name for s in specs], pool.map(lambda s: run_cell(cfg, s, states), specs)))
-    atomic_write_text(out / "status.json", json.dumps(results, indent=1) + "\n")
+    status = out / "status.json"
+    earlier = json.loads(status.read_text()) if status.is_file() else {}
+    atomic_write_text(status, json.dumps({**earlier, **results}, indent=1) + "\n")
     return results
+
+
+def _record_invocation(out: Path, cfg: GridConfig, specs: list[CellSpec]) -> None:
+    """grid.json: every invocation's config, and the union of their cells (two presets may share a
+    grid directory, and so their common cells, such as the baseline)."""
+    path = out / "grid.json"
+    prior = json.loads(path.read_text()) if path.is_file() else {}
+    runs = prior.get("invocations", [prior["config"]] if "config" in prior else [])
+    cells = list(dict.fromkeys([*prior.get("cells", []), *(s.name for s in specs)]))
+    atomic_write_text(path, json.dumps({"invocations": [*runs, asdict(cfg)], "cells": cells},
+                                       indent=1, default=list) + "\n")
 
 
 class _live_table:

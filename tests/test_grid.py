@@ -80,6 +80,9 @@ def test_interrupted_grid_resumes_without_redoing_finished_cells(tiny_alfred, tm
     assert {p: p.stat().st_mtime_ns for p in first.rglob("*") if p.is_file()} == kept
     assert (second / "eval" / "valid_unseen" / "results.json").is_file()
     assert (out / "logs" / "hlsm-s0.log").read_text().count("$ alfredmat train") == 1
+    record = json.loads((out / "grid.json").read_text())
+    assert len(record["invocations"]) == 2 and record["cells"] == ["hlsm-s0", "mat-lgs-a1-s0"]
+    assert json.loads((out / "status.json").read_text()) == {"hlsm-s0": "done", "mat-lgs-a1-s0": "done"}
 
 
 def test_parallel_cells_share_the_cores_out():
