@@ -230,16 +230,20 @@ def _paired_delta(runs: list[Run], base: list[Run], split: str, keys: list,
                   idx: np.ndarray) -> dict[str, tuple[float, float, float, float]]:
     """Row − baseline on the same episodes, for SR and (pooled) GC: Δ, 95% interval, two-sided p.
 
-    Paired over episodes (both sides take the same episode draw) and resampled over each side's
-    seeds independently (a row's seed s and the baseline's seed s share nothing after step 1).
+    Episodes are always paired (both sides take the same draw). Seeds are paired too when both sides
+    ran the same seeds: a seed fixes the initial weights and the order of the training data, which
+    the perturbation leaves alone, and at small scale that shared part is most of the seed-to-seed
+    spread. With different seed sets each side's seeds are resampled independently.
     """
+    paired = sorted(r.seed for r in runs) == sorted(r.seed for r in base)
+    runs, base = sorted(runs, key=lambda r: r.seed), sorted(base, key=lambda r: r.seed)
     s, c, t = _episode_matrix(runs, split, keys)
     bs, bc, _ = _episode_matrix(base, split, keys)
     tot = t[0]
     boot_tot = np.maximum(tot[idx].sum(1), 1)
     out = {}
     for name, row, ref in (("SR", s, bs), ("GC", c, bc)):
-        diff = _resampled(row, idx, 1).sum(1) - _resampled(ref, idx, 2).sum(1)
+        diff = _resampled(row, idx, 1).sum(1) - _resampled(ref, idx, 1 if paired else 2).sum(1)
         if name == "SR":
             point, boot = float((row.mean(0) - ref.mean(0)).mean()), diff / idx.shape[1]
         else:
@@ -367,7 +371,7 @@ def render_markdown(rep: Report) -> str:
     out.write("## Table 3 analog: success rate (SR) and goal-condition rate (GC), %\n\n")
     out.write("mean ± std over seeds [95% bootstrap interval, seeds and episodes resampled]; **bold** = best mean in "
               "the column; Δ = difference to the baseline on the same episodes [95% bootstrap interval, episodes "
-              "paired, each side's seeds resampled] (two-sided bootstrap p).\n\n")
+              "paired, and seeds paired where both sides ran the same seeds] (two-sided bootstrap p).\n\n")
     head = ["method", "seeds", "MAT", "δ_l", "δ_g", "δ_s"]
     for s in splits:
         head += [f"{_SPLIT_NAMES[s]} SR", f"{_SPLIT_NAMES[s]} GC", f"{_SPLIT_NAMES[s]} Δ SR", f"{_SPLIT_NAMES[s]} Δ GC"]
@@ -478,8 +482,8 @@ def render_tex(rep: Report) -> str:
 
 
 def plot_alpha(rep: Report, path: Path) -> bool:
-    """Fig. 4 analog: SR against α for MAT on δ={l,g,s} (one line per split and step rule), std error
-    bars, the HLSM baseline dashed; False if there is no α sweep."""
+    """Fig. 4 analog: SR (and GC beside it) against α for MAT on δ={l,g,s}, one line per split and
+    step rule, std error bars, the HLSM baseline dashed; False if there is no α sweep."""
     sweep = [r for r in rep.rows if r.condition.perturb == "l,g,s" and r.condition.optimizer == "mat"]
     steps = sorted({r.condition.step for r in sweep})
     if len({r.condition.alpha for r in sweep}) < 2:
@@ -489,28 +493,30 @@ def plot_alpha(rep: Report, path: Path) -> bool:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5.5, 3.8), dpi=120)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), dpi=120)
     base = next((r for r in rep.rows if r.condition.perturb == "none"), None)
-    colours = iter(plt.rcParams["axes.prop_cycle"].by_key()["color"])
-    for split, marker in (("valid_unseen", "o"), ("valid_seen", "s")):
-        if split not in rep.episodes:
-            continue
-        for step in steps:
-            rows = sorted((r for r in sweep if r.condition.step == step), key=lambda r: r.condition.alpha)
-            colour = next(colours)
-            label = _SPLIT_NAMES[split] + (f" ({step} step)" if len(steps) > 1 else "")
-            ax.errorbar([r.condition.alpha for r in rows], [100 * r.cells[split]["SR"].mean for r in rows],
-                        yerr=[100 * r.cells[split]["SR"].std for r in rows], marker=marker, capsize=3,
-                        color=colour, label=label)
-        if base is not None:
-            ax.axhline(100 * base.cells[split]["SR"].mean, ls="--", lw=1, color=colour,
-                       label=f"HLSM, {_SPLIT_NAMES[split]}")
-    ax.set_xlabel("α (adversarial steps)")
-    ax.set_ylabel("SR (%)")
-    ax.set_xticks(sorted({r.condition.alpha for r in sweep}))
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    ax.set_title("SR against α (mean ± std over seeds)")
+    palette = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, metric in zip(axes, ("SR", "GC")):
+        colours = iter(palette)
+        for split, marker in (("valid_unseen", "o"), ("valid_seen", "s")):
+            if split not in rep.episodes:
+                continue
+            for step in steps:
+                rows = sorted((r for r in sweep if r.condition.step == step), key=lambda r: r.condition.alpha)
+                colour = next(colours)
+                label = _SPLIT_NAMES[split] + (f" ({step} step)" if len(steps) > 1 else "")
+                ax.errorbar([r.condition.alpha for r in rows], [100 * r.cells[split][metric].mean for r in rows],
+                            yerr=[100 * r.cells[split][metric].std for r in rows], marker=marker, capsize=3,
+                            color=colour, label=label)
+            if base is not None:
+                ax.axhline(100 * base.cells[split][metric].mean, ls="--", lw=1, color=colour,
+                           label=f"HLSM, {_SPLIT_NAMES[split]}")
+        ax.set_xlabel("α (adversarial steps)")
+        ax.set_ylabel(f"{metric} (%)")
+        ax.set_xticks(sorted({r.condition.alpha for r in sweep}))
+        ax.grid(alpha=0.3)
+        ax.set_title(f"{metric} against α (mean ± std over seeds)", fontsize=10)
+    axes[0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, metadata={"Software": None})
     plt.close(fig)

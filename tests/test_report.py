@@ -141,17 +141,24 @@ def test_unfinished_or_broken_runs_are_left_out_and_named(grid, tmp_path):
 
 
 def test_intervals_cover_the_spread_between_seeds(tmp_path):
-    """Every MAT seed beats the baseline seed of the same number by 10 points, but seeds differ by 30:
-    a difference of 10 is inside the seed noise, and the interval must say so."""
-    def runs(prefix: str, perturb: str, rates: list[int]) -> list[Path]:
-        return [make_run(tmp_path, f"{prefix}{i}", perturb, 7, i, [1] * r + [0] * (100 - r)) for i, r in enumerate(rates)]
+    """Seeds differ by 30 points. A 10-point difference is inside that noise unless the same seeds
+    (same initial weights and data order) show it every time."""
+    def runs(prefix: str, perturb: str, rates: list[int], first_seed: int = 0) -> list[Path]:
+        return [make_run(tmp_path, f"{prefix}{i}", perturb, 7, first_seed + i, [1] * r + [0] * (100 - r))
+                for i, r in enumerate(rates)]
 
-    noisy = build_report(runs("b", "none", [20, 50, 80]) + runs("m", "l,g,s", [30, 60, 90]))
-    d, lo, hi, _ = noisy.rows[1].delta["valid_unseen"]["SR"]
+    base = runs("b", "none", [20, 50, 80])
+    other_seeds = build_report(base + runs("o", "l,g,s", [30, 60, 90], first_seed=3))
+    d, lo, hi, _ = other_seeds.rows[1].delta["valid_unseen"]["SR"]
     assert d == pytest.approx(0.10) and lo < 0 < hi
-    steady = build_report(runs("sb", "none", [50, 50, 50]) + runs("sm", "l,g,s", [60, 60, 60]))
-    d, lo, hi, p = steady.rows[1].delta["valid_unseen"]["SR"]
+    same_seeds = build_report(base + runs("m", "l,g,s", [30, 60, 90]))
+    d, lo, hi, p = same_seeds.rows[1].delta["valid_unseen"]["SR"]
     assert d == pytest.approx(0.10) and lo > 0 and p < 0.05
+    mixed = build_report(base + runs("x", "l,g,s", [60, 30, 90]))  # +40, -20, +10 on the same seeds
+    d, lo, hi, _ = mixed.rows[1].delta["valid_unseen"]["SR"]
+    assert d == pytest.approx(0.10) and lo < 0 < hi
+    cell = other_seeds.rows[0].cells["valid_unseen"]["SR"]
+    assert cell.hi - cell.lo > 0.3  # the row's own interval spans the seeds, not just the episodes
 
 
 def test_a_run_missing_one_split_is_left_out_not_the_split(grid, tmp_path):
