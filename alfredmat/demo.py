@@ -10,6 +10,7 @@ interruption keeps what is finished.
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -87,4 +88,6 @@ def run(cfg: DemoConfig, log: Callable[[str], None] = print) -> dict:
     files = _stage("report", log, lambda: write_report(run_dirs, out / "report"))
     table = render_markdown(build_report(run_dirs))
     atomic_write_text(out / "DEMO.md", f"# alfredmat demo\n\n{table}")
-    return {"files": [str(f) for f in files], "table": table, "seconds": round(time.perf_counter() - t0, 1)}
+    # The terminal gets the tables; the settings list (an HTML <details> block) stays in DEMO.md.
+    terminal = re.sub(r"\n<details>.*?</details>\n", "\n", table, flags=re.S)
+    return {"files": [str(f) for f in files], "table": terminal, "seconds": round(time.perf_counter() - t0, 1)}
