@@ -107,14 +107,14 @@ def report(
     format: str = typer.Option("md,csv,tex", help="Comma-separated formats: md, csv, tex."),
 ) -> None:
     """The paper's tables (Table 3 and 4 analogs, SR per task type) and the SR-vs-alpha plot."""
-    from alfredmat.report import ReportError, write_report
+    from alfredmat.report import ReportError, build_report, write_report
 
-    skipped: list[str] = []
     try:
-        files = write_report(run_dirs, out, split_list(format), skipped)
+        rep = build_report(run_dirs)
+        files = write_report(rep, out, split_list(format))
     except ReportError as e:
         fail(str(e))
-    for why in skipped:
+    for why in rep.skipped:
         typer.echo(f"alfredmat report: left out {why}", err=True)
     for f in files:
         typer.echo(str(f))

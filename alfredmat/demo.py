@@ -10,7 +10,6 @@ interruption keeps what is finished.
 
 from __future__ import annotations
 
-import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -85,9 +84,12 @@ def run(cfg: DemoConfig, log: Callable[[str], None] = print) -> dict:
         for split in ("valid_seen", "valid_unseen"):
             _stage(f"eval {name} {split}", log, lambda n=name, s=split: _evaluate(root, runs / n, s))
     run_dirs = [runs / n for n in cells]
-    files = _stage("report", log, lambda: write_report(run_dirs, out / "report"))
-    table = render_markdown(build_report(run_dirs))
-    atomic_write_text(out / "DEMO.md", f"# alfredmat demo\n\n{table}")
-    # The terminal gets the tables; the settings list (an HTML <details> block) stays in DEMO.md.
-    terminal = re.sub(r"\n<details>.*?</details>\n", "\n", table, flags=re.S)
-    return {"files": [str(f) for f in files], "table": terminal, "seconds": round(time.perf_counter() - t0, 1)}
+
+    def report() -> tuple:
+        rep = build_report(run_dirs)
+        return rep, write_report(rep, out / "report")
+
+    rep, files = _stage("report", log, report)
+    atomic_write_text(out / "DEMO.md", f"# alfredmat demo\n\n{render_markdown(rep)}")
+    return {"files": [str(f) for f in files], "table": render_markdown(rep, settings=False),
+            "seconds": round(time.perf_counter() - t0, 1)}

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from alfredmat.alfred.vocab import INTERACTIONS, TASK_TYPES
+from alfredmat.util.io import atomic_write_text
 
 SPLITS = ("valid_unseen", "valid_seen")
 BOOTSTRAP = 2000
@@ -137,7 +138,7 @@ def read_run(run_dir: str | Path) -> Run:
     except (OSError, tomllib.TOMLDecodeError) as e:
         raise ReportError(f"{cfg_path}: cannot read ({e})") from None
     perturb = _norm_perturb(_find(cfg, "perturb", "none"))
-    optimizer = cfg.get("adversarial", {}).get("optimizer") or _find(cfg, "adv_optimizer", "mat")
+    optimizer = cfg.get("adversarial", {}).get("optimizer", "mat")
     literal = perturb != "none" and bool(cfg.get("adversarial", {}).get("literal_step", False))
     cond = Condition(perturb, str(optimizer) if perturb != "none" else "-",
                      int(_find(cfg, "alpha", 0)) if perturb != "none" else 0, "literal" if literal else "scaled")
@@ -335,7 +336,7 @@ def _row(cond: Condition, runs: list[Run], base: list[Run] | None, splits: list[
         cells[s] = _cells(runs, s, keys[s], idx[s])
         if base is not None and base is not runs:
             delta[s] = _paired_delta(runs, base, s, keys[s], idx[s])
-    f1_split = "valid_unseen" if "valid_unseen" in splits else (splits[0] if splits else None)
+    f1_split = _per_type_split(splits)
     f1: dict[str, float] = {}
     f1_std: dict[str, float] = {}
     support: dict[str, int] = {}
@@ -364,8 +365,8 @@ def _marks(c: Condition) -> tuple[str, str, str, str]:
     return (mat,) + tuple("✓" if x in c.perturb.split(",") else "" for x in "lgs")  # type: ignore[return-value]
 
 
-def render_markdown(rep: Report) -> str:
-    """All tables as Markdown."""
+def render_markdown(rep: Report, settings: bool = True) -> str:
+    """All tables as Markdown; `settings=False` leaves out the list of shared settings (for a terminal)."""
     splits = [s for s in SPLITS if s in rep.episodes]
     out = io.StringIO()
     out.write("## Table 3 analog: success rate (SR) and goal-condition rate (GC), %\n\n")
@@ -387,7 +388,8 @@ def render_markdown(rep: Report) -> str:
                 cols.append(f"{100 * d[0]:+.1f} [{100 * d[1]:+.1f}, {100 * d[2]:+.1f}] (p={d[3]:.2f})" if d else "—")
         out.write("| " + " | ".join(cols) + " |\n")
     out.write("\nEpisodes: " + ", ".join(f"{_SPLIT_NAMES[s]} {n}" for s, n in rep.episodes.items()) + "\n")
-    out.write(_settings_markdown(rep))
+    if settings:
+        out.write(_settings_markdown(rep))
     if rep.skipped:
         out.write("\n**Left out**: " + "; ".join(rep.skipped) + "\n")
     out.write(_f1_markdown(rep))
@@ -412,7 +414,7 @@ def _f1_markdown(rep: Report) -> str:
     if not rows:
         return ""
     out = io.StringIO()
-    out.write(f"\n## Table 4 analog: teacher-forced subgoal-type F1 ({_SPLIT_NAMES[_f1_split(rep)]}, "
+    out.write(f"\n## Table 4 analog: teacher-forced subgoal-type F1 ({_SPLIT_NAMES[_per_type_split(rep.episodes)]}, "
               "mean ± std over seeds)\n\n")
     out.write("| method | " + " | ".join(INTERACTIONS) + " |\n|" + "---|" * (len(INTERACTIONS) + 1) + "\n")
     out.write("| ground-truth count | " + " | ".join(str(rows[0].f1_support.get(t, "")) for t in INTERACTIONS) + " |\n")
@@ -421,9 +423,9 @@ def _f1_markdown(rep: Report) -> str:
     return out.getvalue()
 
 
-def _f1_split(rep: Report) -> str:
-    """The split of the per-type tables: valid unseen when the runs have it (as `_row` chooses)."""
-    return "valid_unseen" if "valid_unseen" in rep.episodes else next(iter(rep.episodes), "valid_unseen")
+def _per_type_split(splits) -> str | None:
+    """The split of the per-type tables (F1, SR per task type): valid unseen when the runs have it."""
+    return "valid_unseen" if "valid_unseen" in splits else next(iter(splits), None)
 
 
 def _f1_text(r: Row, t: str) -> str:
@@ -437,7 +439,7 @@ def _task_type_markdown(rep: Report) -> str:
     if not types:
         return ""
     out = io.StringIO()
-    out.write(f"\n## SR per task type ({_SPLIT_NAMES[_f1_split(rep)]}, %, mean over seeds)\n\n")
+    out.write(f"\n## SR per task type ({_SPLIT_NAMES[_per_type_split(rep.episodes)]}, %, mean over seeds)\n\n")
     out.write("| method | " + " | ".join(types) + " |\n|" + "---|" * (len(types) + 1) + "\n")
     for r in rep.rows:
         out.write(f"| {r.condition.label} | " + " | ".join(
@@ -555,22 +557,18 @@ def plot_sr(rep: Report, path: Path) -> bool:
     return True
 
 
-def write_report(run_dirs: list[str | Path], out: str | Path, formats: tuple[str, ...] = FORMATS,
-                 skipped: list[str] | None = None) -> list[Path]:
-    """Build and write the report; returns the files written (and fills `skipped` with the runs left out)."""
+def write_report(rep: Report, out: str | Path, formats: tuple[str, ...] = FORMATS) -> list[Path]:
+    """Write a built report (`build_report`) in the given formats and its plots; returns the files."""
     bad = [f for f in formats if f not in FORMATS]
     if bad:
         raise ReportError(f"unknown format {bad[0]!r} (choose from {', '.join(FORMATS)})")
-    rep = build_report(run_dirs)
-    if skipped is not None:
-        skipped.extend(rep.skipped)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = []
     renderers = {"md": render_markdown, "csv": render_csv, "tex": render_tex}
     for f in formats:
         p = out / f"report.{f}"
-        p.write_text(renderers[f](rep))
+        atomic_write_text(p, renderers[f](rep))
         written.append(p)
     for name, plot in (("sr.png", plot_sr), ("alpha.png", plot_alpha)):
         if plot(rep, out / name):

@@ -78,14 +78,14 @@ def test_paired_gc_difference_by_hand(tmp_path):
 
 def test_report_of_copied_runs_is_identical(grid, tmp_path):
     out1 = tmp_path / "r1"
-    files1 = write_report(grid, out1)
+    files1 = write_report(build_report(grid), out1)
     copies = []
     for d in grid:
         dst = tmp_path / "copy" / Path(d).name
         shutil.copytree(d, dst)
         copies.append(dst)
     out2 = tmp_path / "r2"
-    files2 = write_report(copies, out2)
+    files2 = write_report(build_report(copies), out2)
     assert [f.name for f in files1] == [f.name for f in files2]
     assert {"report.md", "report.csv", "report.tex", "alpha.png", "sr.png"} <= {f.name for f in files1}
     for a, b in zip(files1, files2):
@@ -103,7 +103,7 @@ def test_bad_run_dir_is_named(tmp_path):
     with pytest.raises(ReportError, match="config.toml"):
         read_run(tmp_path / "x")
     with pytest.raises(ReportError, match="unknown format"):
-        write_report([], tmp_path / "o", ("pdf",))
+        write_report(build_report([]), tmp_path / "o", ("pdf",))
 
 
 def test_optimizer_settings_and_differences(tmp_path):
@@ -131,8 +131,9 @@ def test_unfinished_or_broken_runs_are_left_out_and_named(grid, tmp_path):
     (tmp_path / "training" / "config.toml").write_text('seed = 0\n[adversarial]\nperturb = "g,s"\nalpha = 7\n')
     broken = make_run(tmp_path, "broken", "l,s", 7, 0, [1, 0])
     (broken / "eval" / "valid_seen" / "results.json").write_text("{trunc")
-    skipped: list[str] = []
-    write_report([*grid, tmp_path / "training", broken], tmp_path / "out", ("md",), skipped)
+    rep = build_report([*grid, tmp_path / "training", broken])
+    write_report(rep, tmp_path / "out", ("md",))
+    skipped = rep.skipped
     assert len(skipped) == 2 and "no eval/<split>/results.json" in skipped[0] and "results.json" in skipped[1]
     md = (tmp_path / "out" / "report.md").read_text()
     assert "**Left out**" in md and len(build_report(grid).rows) == 3
@@ -164,8 +165,8 @@ def test_intervals_cover_the_spread_between_seeds(tmp_path):
 def test_a_run_missing_one_split_is_left_out_not_the_split(grid, tmp_path):
     half = make_run(tmp_path, "half", "g,s", 7, 0, [1, 0])
     (half / "eval" / "valid_unseen" / "results.json").unlink()
-    skipped: list[str] = []
-    write_report([*grid, half], tmp_path / "out", ("md",), skipped)
-    assert skipped == [f"{half}: no eval/valid_unseen/results.json"]
+    rep = build_report([*grid, half])
+    write_report(rep, tmp_path / "out", ("md",))
+    assert rep.skipped == [f"{half}: no eval/valid_unseen/results.json"]
     md = (tmp_path / "out" / "report.md").read_text()
     assert "valid unseen SR" in md and "δ={g,s}" not in md.split("**Left out**")[0]
