@@ -39,16 +39,20 @@ def preprocess(
     workers: int = typer.Option(os.cpu_count() or 1, help="Worker processes."),
     strict: bool = typer.Option(False, help="Exit 1 if any trajectory is rejected."),
     chunk_size: int = typer.Option(256, help="Trajectories per shard file."),
+    inventory: str | None = typer.Option(None, help="Static-object inventory file (default: built from the "
+                                                    "root's train + valid plans once, cached; copied to OUT)."),
 ) -> None:
     """Expert demos -> Parquet shards (trajectories, annotations, subgoals with states and 3-D masks).
 
+    The maps are the symbolic world's replay of the expert's own steps (the same code as `eval`).
     Resumable: rerun the same command after an interruption and finished shards are kept.
     """
     from alfredmat.alfred.splits import AlfredRootError
     from alfredmat.preprocess.run import PreprocessConfig, run
 
     try:
-        cfg = PreprocessConfig(alfred_root, out, split_list(splits), workers, strict, chunk_size)
+        cfg = PreprocessConfig(alfred_root, out, split_list(splits), workers, strict, chunk_size,
+                               inventory=inventory)
         reports = run(cfg)
     except (ValueError, AlfredRootError) as e:
         fail(str(e))
@@ -253,7 +257,12 @@ def eval_(
     device: str = typer.Option("cpu", help="cpu | cuda."),
     max_subgoals: int | None = typer.Option(None, min=0, help="Stop each episode after K subgoals."),
     dump_states: bool = typer.Option(False, help="Write final states to OUT/states/<task_id>_<repeat_idx>.json."),
-    expert_nav: str = typer.Option("expert", help="expert: walk to the expert's poses | computed: world's own."),
+    dump_observations: bool = typer.Option(False, help="Write the agent's map at every subgoal to "
+                                                       "OUT/observations/<task_id>_<repeat_idx>.jsonl."),
+    expert_nav: str = typer.Option("expert", help="expert: A* to the expert's poses | computed: the world's own "
+                                                  "poses on the floor plan's lattice | replay: the expert's own steps."),
+    inventory: str | None = typer.Option(None, help="Static-object inventory file (default: the root's, cached; "
+                                                    "preprocess writes SHARDS/inventory.json)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
     """Closed-loop evaluation in the symbolic world: episodes.jsonl, results.json (SR, GC, PLW, F1)."""
@@ -272,9 +281,9 @@ def eval_(
             fail("--out is required unless --policy model --run RUN is given")
         out = str(Path(run) / "eval" / SPLIT_ALIASES.get(split, split))
     try:
-        cfg = EvalConfig(alfred_root, split, out, policy, limit, max_subgoals, dump_states, expert_nav,
-                         run=run, checkpoint=checkpoint, sample=sample, seed=seed, shards=shards, device=device,
-                         every=every)
+        cfg = EvalConfig(alfred_root, split, out, policy, limit, max_subgoals, dump_states, dump_observations,
+                         expert_nav, inventory, run=run, checkpoint=checkpoint, sample=sample, seed=seed,
+                         shards=shards, device=device, every=every)
         with episode_bar(f"eval {cfg.split}") if progress else contextlib.nullcontext() as bar:
             res = run_eval(cfg, bar)
     except (ValueError, FileNotFoundError, AlfredRootError, RunDirError) as e:

@@ -26,7 +26,7 @@ def tiny_world() -> World:
         WorldObject("Toaster|+01.50|+00.90|+01.50", "Toaster", (1.5, 0.9, 1.5)),
     ]
     cells = frozenset((i, j) for i in range(13) for j in range(13))
-    w = World(1, {o.object_id: o for o in objs}, Pose(1.0, 1.0, 0, 30), 1.576, cells)
+    w = World(1, {o.object_id: o for o in objs}, Pose(1.0, 1.0, 0, 30), 1.576, cells, cells)
     for child, parent in [("Apple", "CounterTop"), ("Knife", "CounterTop"), ("Pot", "CounterTop"), ("Mug", "Fridge")]:
         w.attach(oid(w, child), oid(w, parent))
     return w

@@ -228,14 +228,16 @@ def test_reader_rejects_bad_files(tmp_path, alfred_root):
 
 def test_scene_objects_and_layout(alfred_root):
     ar = AlfredRoot.find(alfred_root)
-    from alfredmat.alfred.scene import build_scene
+    from alfredmat.alfred.inventory import inventory_for
+    from alfredmat.alfred.scene import build_scene, resolve_id
 
+    inventory = inventory_for(alfred_root)
     for _, t in list(_trajs(alfred_root, "valid_unseen"))[:20]:
         lay = load_layout(str(ar.layouts), t.scene_num)
-        scene = build_scene(t, lay)
+        scene = build_scene(t, lay, inventory.static_ids(t.scene_num))
         for la in t.low:
-            if la.action == "PickupObject" and "Sliced" not in la.object_id:
-                assert la.object_id in scene.objects
+            if la.action in ("PickupObject", "PutObject") and "Sliced" not in la.target_id:
+                assert resolve_id(scene.objects, la.target_id) in scene.objects
         for o in scene.objects.values():
             ix, iz, _ = lay.grid.cell(o.position[None])
             assert 0 <= ix[0] < 61 and 0 <= iz[0] < 61

@@ -66,13 +66,13 @@ def test_shards_load_and_episodes_follow_subgoal_order(synthetic_shards) -> None
     ep = split.episodes[0]
     actions = split.subgoals.action[ep.start:ep.stop]
     assert actions[-1] == TYPE_INDEX["Stop"] and (actions[:-1] != TYPE_INDEX["Stop"]).all()
-    assert len(split.reachable) == 3 and all(len(v) > 0 for v in split.reachable.values())
+    assert len(split.subgoals.state_floor.row(ep.start)) > 0
     assert len(load_split(synthetic_shards, limit_episodes=4).episodes) == 4
 
 
 def test_foreign_format_version_is_rejected(tmp_path) -> None:
-    write_synthetic_split(tmp_path / "v2", n_trajectories=2, format_version="2.0")
-    with pytest.raises(ShardError, match="2.0"):
+    write_synthetic_split(tmp_path / "v2", n_trajectories=2, format_version="3.0")
+    with pytest.raises(ShardError, match="3.0"):
         load_split(tmp_path / "v2")
     with pytest.raises(ShardError, match="manifest"):
         load_split(tmp_path)
@@ -155,7 +155,7 @@ def test_predict_one_step(tiny) -> None:
     apple = CLASS_INDEX["Apple"]
     voxels = np.array([_voxel(10, 10, 1), _voxel(10, 11, 1), _voxel(30, 30, 0)])
     state = StateView(voxels, np.array([apple, apple, CLASS_INDEX["Fridge"]]), held_class="",
-                      reachable_cells=np.arange(100, 200))
+                      floor_cells=np.arange(100, 200))
     history = [PastSubgoal("OpenObject", "Fridge", np.array([_voxel(30, 30, 0)]))]
     pred = SubgoalPredictor(model, tok).predict("put the apple in the fridge", history, state)
     assert pred.type in TYPE_INDEX and pred.type_probs.sum() == pytest.approx(1.0, rel=1e-5)

@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 
 from alfredmat.alfred.evidence import containment_evidence
 from alfredmat.alfred.geometry import Pose
+from alfredmat.alfred.inventory import inventory_for
 from alfredmat.alfred.layout import load_layout
 from alfredmat.alfred.splits import AlfredRoot, group_by_task
 from alfredmat.alfred.trajectory import read_trajectory
@@ -37,9 +38,9 @@ def _replay(root: Path, split: str, task: str, max_subgoals: int | None = None) 
     ar = AlfredRoot.find(root)
     traj = read_trajectory(ar.traj_path(split, task))
     layout = load_layout(str(ar.layouts), traj.scene_num)
-    w = episode_world(traj, layout)
+    w = episode_world(traj, layout, inventory_for(root).static_ids(traj.scene_num), expert_path=True)
     r = Runner(w, layout.grid, Limits(max_subgoals=max_subgoals), observe=False)
-    run_episode(r, ExpertPolicy(), EpisodeContext(traj.task_id, 0, traj.task_type, "", traj))
+    run_episode(r, ExpertPolicy(traj, objects=w.objects, observes=False), EpisodeContext(traj.task_id, 0, ""))
     sets = WrapperSets(frozenset(w.heated), frozenset(w.cooled), frozenset(w.cleaned))
     return goal_conditions(traj.task_type, Targets.from_pddl(traj.pddl), metadata(w), sets)
 

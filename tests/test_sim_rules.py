@@ -114,7 +114,7 @@ class _Repeat:
 
 
 def _ctx() -> EpisodeContext:
-    return EpisodeContext("t", 0, "pick_and_place_simple", "", None)  # type: ignore[arg-type]
+    return EpisodeContext("t", 0, "")
 
 
 def test_ten_failures_end_the_episode():

@@ -258,6 +258,7 @@ def check_preprocess(root: Path, out: Path) -> None:
 def check_replay(root: Path, nav: str) -> None:
     """The expert's interactions replayed in the symbolic world succeed, and so does every episode."""
     from alfredmat.alfred.geometry import VoxelGrid
+    from alfredmat.alfred.inventory import build_inventory
     from alfredmat.alfred.layout import load_layout
     from alfredmat.alfred.scene import build_scene
     from alfredmat.sim.episode import Runner
@@ -266,14 +267,18 @@ def check_replay(root: Path, nav: str) -> None:
     from alfredmat.sim.goals import Targets, WrapperSets, goal_conditions
     from alfredmat.sim.loop import run_episode
     from alfredmat.sim.policy import EpisodeContext
+    from alfredmat.sim.setup import expert_cells
     from alfredmat.sim.state import world_from_scene
 
+    inventory = build_inventory(root)
     for path, _ in _trajs(root):
         t = read_trajectory(path)
         layout = load_layout(str(root / "gen" / "layouts"), t.scene_num)
-        world = world_from_scene(t, build_scene(t, layout))
+        scene = build_scene(t, layout, inventory.static_ids(t.scene_num))
+        world = world_from_scene(t, scene, expert_cells(t) if nav != "computed" else frozenset())
         runner = Runner(world, VoxelGrid.for_reachable(layout.reachable), observe=False)
-        history = run_episode(runner, ExpertPolicy(nav=nav), EpisodeContext(t.task_id, 0, t.task_type, "", t))
+        policy = ExpertPolicy(t, nav=nav, objects=world.objects, observes=False)
+        history = run_episode(runner, policy, EpisodeContext(t.task_id, 0, ""))
         assert all(o.success for o in history), [(o.subgoal.action, o.reason) for o in history if not o.success]
         sets = WrapperSets(frozenset(world.heated), frozenset(world.cooled), frozenset(world.cleaned))
         s, ts = goal_conditions(t.task_type, Targets.from_pddl(t.pddl), metadata(world), sets)

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from alfredmat.alfred.inventory import inventory_for
 from alfredmat.alfred.layout import load_layout
 from alfredmat.alfred.scene import build_scene
 from alfredmat.alfred.splits import AlfredRoot, group_by_task
@@ -30,6 +31,7 @@ class Evidence:
 def containment_evidence(root: str, split: str, every: int = 1) -> Iterator[Evidence]:
     """Every evidenced first pickup of a split (every `every`-th trajectory)."""
     ar = AlfredRoot.find(root)
+    inventory = inventory_for(ar.root)
     tasks = list(group_by_task(ar.episodes(split)))[::every]
     for task in tasks:
         try:
@@ -37,8 +39,9 @@ def containment_evidence(root: str, split: str, every: int = 1) -> Iterator[Evid
             layout = load_layout(str(ar.layouts), traj.scene_num)
         except TrajectoryError:
             continue
-        with_ev = build_scene(traj, layout, use_evidence=True)
-        blind = build_scene(traj, layout, use_evidence=False)
+        static = inventory.static_ids(traj.scene_num)
+        with_ev = build_scene(traj, layout, static, use_evidence=True)
+        blind = build_scene(traj, layout, static, use_evidence=False)
         for oid, rid in with_ev.evidence.items():
             o, r = with_ev.objects.get(oid), with_ev.objects[rid]
             if o is None:

@@ -3,7 +3,11 @@
 An agent with ground-truth depth and segmentation sees every object whose pivot projects inside
 the 60° view within 5 m, unless the object is inside a closed receptacle; walls do not occlude
 (gen/layouts has no wall geometry). The voxel map V_t is what it has seen up to t, each object at
-the position where it was last seen or put.
+the position where it was last seen. It sees the floor the same way: a floor cell of the floor plan's
+lattice whose centre (at floor height) is in view joins the observed floor, the map's "ground".
+
+The symbolic world's `Runner` is the only caller: preprocessing replays the expert's own low-level
+actions through it, evaluation runs a policy through it, so training and test maps come from one code.
 """
 
 from __future__ import annotations
@@ -12,13 +16,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from alfredmat.alfred.geometry import Camera, Pose, VoxelGrid
+from alfredmat.alfred.geometry import Camera, VoxelGrid
 from alfredmat.alfred.vocab import CLASS_INDEX
 
-
-def look_around(pose: Pose) -> list[Pose]:
-    """HLSM's start-of-episode spin: the initial pose and three more 90° left turns (4 views)."""
-    return [Pose(pose.x, pose.z, (pose.rotation - 90 * k) % 360, pose.horizon) for k in range(4)]
+FLOOR_Y_M = 0.0  # THOR's floors are at y = 0 (the voxel grid's y0, design.md)
+# HLSM's start-of-episode spin: four 90° left turns, back to the start heading (each a counted step).
+OPENING_SPIN: tuple[str, ...] = ("RotateLeft_90",) * 4
 
 
 def visible(camera: Camera, ids: list[str], positions: np.ndarray, hidden: set[str]) -> list[str]:
@@ -35,6 +38,15 @@ class ObservedMap:
 
     grid: VoxelGrid
     seen: dict[str, tuple[str, np.ndarray]] = field(default_factory=dict)
+    floor: set[int] = field(default_factory=set)  # flat 2-D cells ix·61 + iz of the floor seen so far
+
+    def observe_floor(self, cells: np.ndarray) -> None:
+        """Record floor cells (flat 2-D indices, −1 ignored) as seen."""
+        self.floor.update(int(c) for c in np.asarray(cells).ravel() if c >= 0)
+
+    def floor_cells(self) -> np.ndarray:
+        """The observed floor, sorted flat 2-D cell indices (int32)."""
+        return np.array(sorted(self.floor), dtype=np.int32)
 
     def observe(self, ids: list[str], types: list[str], positions: np.ndarray) -> None:
         """Record objects as seen at the given positions."""

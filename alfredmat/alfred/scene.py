@@ -1,14 +1,18 @@
 """The objects of an episode's scene, reconstructed from the trajectory and gen/layouts.
 
-Sources, in order of authority: the plan's objectIds (exact ids of everything the expert touched),
-openable.json (static receptacles), object_poses (every pickupable at set-up; its ids are rebuilt from
-the positions, which match the real ids within 1 cm), and the plan's coordinateReceptacleObjectId.
-Walls, floors and unlisted furniture are unknown: the scene holds what these files name.
+Sources: openable.json (static receptacles), the floor plan's static-object inventory (furniture that
+any plan of this floor plan touched: alfred/inventory.py, the same for every episode of the scene),
+object_poses (every pickupable at set-up; its ids are rebuilt from the positions, which match the real
+ids within 1 cm) and, for initial containment only, the plan's coordinateReceptacleObjectId. The
+episode's own plan never adds an object: a Faucet that appeared only in clean tasks would tell a model
+the task. Walls, floors and furniture no plan touched are unknown.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -58,42 +62,60 @@ def format_object_id(object_type: str, position: tuple[float, float, float]) -> 
     return "|".join([object_type] + [f"{v:+06.2f}" for v in position])
 
 
-def build_scene(traj: Trajectory, layout: Layout, use_evidence: bool = True) -> Scene:
-    """Reconstruct the scene at set-up; `use_evidence=False` withholds the plan's containment hints
-    (to measure the inference against them)."""
+def build_scene(traj: Trajectory, layout: Layout, static_ids: Iterable[str] = (),
+                use_evidence: bool = True) -> Scene:
+    """Reconstruct the scene at set-up from the floor plan's furniture (`static_ids`: its inventory) and
+    the episode's object_poses; `use_evidence=False` withholds the plan's containment hints (to measure
+    the inference against them)."""
     scene = Scene(layout)
     for oid in layout.openable:
         scene.add(parse_object_id(oid))
-    for ref in _plan_refs(traj):
-        scene.add(ref)
+    for oid in static_ids:
+        scene.add(parse_object_id(oid))
     _add_posed(scene, traj)
     _add_evidence(scene, traj)
     _assign_parents(scene, use_evidence)
     return scene
 
 
-def _plan_refs(traj: Trajectory) -> list[ObjectRef]:
-    refs = []
-    for la in traj.low:
-        for oid in (la.object_id, la.receptacle_id):
-            if oid is None:
-                continue
-            ref = parse_object_id(oid)
-            if ref.object_type.endswith("Sliced") and ref.parent_type != ref.object_type:
-                continue  # sliced pieces appear only once their parent is sliced
-            refs.append(ref)
-    return refs
-
-
 def _add_posed(scene: Scene, traj: Trajectory) -> None:
-    known = [o for o in scene.objects.values() if o.pickupable]
     for p in traj.object_poses:
-        pos = np.array(p.position)
-        if any(o.object_type == p.object_type and np.abs(o.position - pos).max() <= _MATCH_M for o in known):
-            continue
         oid = format_object_id(p.object_type, p.position)
         if oid not in scene.objects:
-            scene.objects[oid] = SceneObject(oid, p.object_type, pos)
+            scene.objects[oid] = SceneObject(oid, p.object_type, np.array(p.position))
+
+
+def resolve_id(objects: Mapping[str, Any], object_id: str) -> str | None:
+    """The id under which `objects` (scene or world objects, at set-up) holds an object a plan names.
+
+    Static objects keep their exact ids; a pickupable's id was rebuilt from object_poses, so the plan's
+    id is matched by class within 2 cm of its set-up position; a sliced piece `<whole>|AppleSliced_3`
+    is named after its whole object (it need not exist yet: pieces appear when the whole is sliced).
+    Resolve at set-up: the ids name set-up positions, and objects move.
+    """
+    if object_id in objects:
+        return object_id
+    ref = parse_object_id(object_id)
+    if ref.object_type != ref.parent_type and object_id.count("|") == 4:
+        whole = resolve_id(objects, object_id.rsplit("|", 1)[0])
+        return f"{whole}|{object_id.rsplit('|', 1)[1]}" if whole else None
+    pos = np.array(ref.position)
+    near = [(float(np.abs(np.asarray(o.position) - pos).max()), k) for k, o in objects.items()
+            if o.object_type == ref.object_type]
+    near = [n for n in near if n[0] <= _MATCH_M]
+    return min(near)[1] if near else None
+
+
+def resolve_plan(objects: Mapping[str, Any], traj: Trajectory) -> dict[str, str]:
+    """Every objectId the plan names → the scene's id (resolved at set-up); unmatched ids are left out."""
+    out: dict[str, str] = {}
+    for la in traj.low:
+        for oid in (la.object_id, la.receptacle_id):
+            if oid and oid not in out:
+                got = resolve_id(objects, oid)
+                if got is not None:
+                    out[oid] = got
+    return out
 
 
 def _add_evidence(scene: Scene, traj: Trajectory) -> None:
@@ -102,11 +124,16 @@ def _add_evidence(scene: Scene, traj: Trajectory) -> None:
         if h.action != "PickupObject":
             continue
         obj_id, coord = h.planner.get("objectId"), h.planner.get("coordinateReceptacleObjectId")
-        if not (isinstance(obj_id, str) and isinstance(coord, list) and len(coord) == 2) or obj_id in scene.evidence:
+        if not (isinstance(obj_id, str) and isinstance(coord, list) and len(coord) == 2):
+            continue
+        if obj_id.count("|") == 4 and parse_object_id(obj_id).object_type.endswith("Sliced"):
+            obj_id = obj_id.rsplit("|", 1)[0]  # a piece's source receptacle is where its whole object was
+        oid = resolve_id(scene.objects, obj_id) if "|" in obj_id else None
+        if oid is None or oid in scene.evidence:
             continue
         rec = match_receptacle(scene, str(coord[0]), coord[1])
         if rec is not None:
-            scene.evidence[obj_id] = rec
+            scene.evidence[oid] = rec
 
 
 def match_receptacle(scene: Scene, cls: str, coords: list) -> str | None:

@@ -1,8 +1,9 @@
 """The trained HLSM controller as a policy of the symbolic world (HLSM's agent loop).
 
 At each subgoal the model sees the goal instruction, its own history of successful subgoals (type,
-argument, 3-D mask) and the state map built by the shared observation model along the path the
-agent actually took; it answers a type, an argument class and a 3-D mask. The world grounds the
+argument, 3-D mask) and the map built by the shared observation model along the path the agent
+actually took (objects and the floor it has seen); it answers a type, an argument class and a 3-D
+mask. It reads nothing else: no plan, no task type, no scene file. The world grounds the
 mask to the observed instance with the most mass, explores if the class was never seen, navigates
 and interacts (`alfredmat.sim.loop`). A failed subgoal is dropped from the history and the model
 predicts again. Deterministic argmax by default; `sample=True` reproduces the reference code's
@@ -17,7 +18,6 @@ import zlib
 import numpy as np
 
 from alfredmat.alfred.geometry import GRID_XZ, GRID_Y
-from alfredmat.alfred.layout import load_layout
 from alfredmat.alfred.vocab import STOP
 from alfredmat.model.predict import PastSubgoal, StateView, SubgoalPredictor
 from alfredmat.sim.policy import STOP_SUBGOAL, EpisodeContext, Observation, Subgoal
@@ -31,18 +31,16 @@ class ModelPolicy:
 
     observes = True
 
-    def __init__(self, predictor: SubgoalPredictor, layouts_dir: str, sample: bool = False, seed: int = 0,
+    def __init__(self, predictor: SubgoalPredictor, sample: bool = False, seed: int = 0,
                  min_arg_prob: float = 0.04) -> None:
-        self.predictor, self.layouts_dir = predictor, layouts_dir
+        self.predictor = predictor
         self.sample, self.seed, self.min_arg_prob = sample, seed, min_arg_prob
-        self._goal, self._reachable = "", np.zeros(0, np.int64)
+        self._goal = ""
         self._rng: np.random.Generator | None = None
 
     def reset(self, ctx: EpisodeContext) -> None:
-        """Start an episode: the goal sentence and the scene's floor cells; the plan is not read."""
-        layout = load_layout(self.layouts_dir, ctx.traj.scene_num)
-        cells = layout.grid.flat_cells_2d(layout.reachable)
-        self._goal, self._reachable = ctx.goal, np.unique(cells[cells >= 0])
+        """Start an episode: the goal sentence (the ids only seed sampling)."""
+        self._goal = ctx.goal
         key = [self.seed, zlib.crc32(ctx.task_id.encode()), ctx.repeat_idx]
         self._rng = np.random.default_rng(key) if self.sample else None
 
@@ -50,8 +48,11 @@ class ModelPolicy:
         """Predict the next subgoal from the goal, the successful history and the observed map."""
         history = [PastSubgoal(o.subgoal.action, o.subgoal.object_class, _mask_voxels(o.subgoal.mask))
                    for o in obs.history if o.success]
-        vox, cls = obs.seen.voxels() if obs.seen is not None else (np.zeros(0, np.int32), np.zeros(0, np.int16))
-        state = StateView(vox.astype(np.int64), cls.astype(np.int64), obs.held_class, self._reachable)
+        if obs.seen is None:
+            raise RuntimeError("ModelPolicy observes: the runner must build its map")
+        vox, cls = obs.seen.voxels()
+        state = StateView(vox.astype(np.int64), cls.astype(np.int64), obs.held_class,
+                          obs.seen.floor_cells().astype(np.int64))
         pred = self.predictor.predict(self._goal, history, state, sample=self.sample, rng=self._rng,
                                       min_arg_prob=self.min_arg_prob)
         if pred.type == STOP:

@@ -45,7 +45,6 @@ def build_episode(split: SplitData, index: int) -> EpisodeSample:
     """Dense arrays of one episode; past masks accumulate over this episode's GT subgoals only."""
     ref, sg = split.episodes[index], split.subgoals
     rows = range(ref.start, ref.stop)
-    reach = split.reachable.get(ref.scene, np.zeros(0, dtype=np.int64))
     t = len(rows)
     bev = np.zeros((t, NUM_BEV_CHANNELS, NUM_CELLS), dtype=bool)
     target = np.zeros((t, NUM_CELLS), dtype=np.float32)
@@ -55,7 +54,7 @@ def build_episode(split: SplitData, index: int) -> EpisodeSample:
     for k, r in enumerate(rows):
         vox, cls = sg.state_voxels.row(r), sg.state_classes.row(r)
         typ = int(sg.action[r])
-        bev[k] = step_bev(vox, cls, reach, past, typ, int(sg.argument[r]))
+        bev[k] = step_bev(vox, cls, sg.state_floor.row(r), past, typ, int(sg.argument[r]))
         target[k], has[k] = mask_target(sg.mask_voxels.row(r), bev[k, 0])
         past[typ] |= cell_map(voxel_cells(sg.mask_voxels.row(r)))
     return EpisodeSample(ref.text, sg.action[ref.start:ref.stop].copy(), sg.argument[ref.start:ref.stop].copy(),

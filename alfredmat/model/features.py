@@ -53,11 +53,11 @@ def cell_map(cells: np.ndarray) -> np.ndarray:
 
 
 def affordance_maps(state_voxels: np.ndarray, state_classes: np.ndarray,
-                    reachable_cells: np.ndarray) -> np.ndarray:
+                    floor_cells: np.ndarray) -> np.ndarray:
     """(7, NUM_CELLS) bool affordance maps in AFFORDANCE_CHANNELS order.
 
     Observed = any voxel seen in the column; obstacle = a voxel at height level >= 1; the four class
-    groups come from GROUP_TABLE; ground = the scene's reachable floor lattice.
+    groups come from GROUP_TABLE; ground = the floor cells the agent has seen.
     """
     voxels = np.asarray(state_voxels, dtype=np.int64)
     classes = np.asarray(state_classes, dtype=np.int64)
@@ -68,7 +68,7 @@ def affordance_maps(state_voxels: np.ndarray, state_classes: np.ndarray,
     groups = GROUP_TABLE[classes]  # (V, 4)
     g_idx, v_idx = np.nonzero(groups.T)
     maps[2 + g_idx, cells[v_idx]] = True
-    maps[6, np.asarray(reachable_cells, dtype=np.int64)] = True
+    maps[6, np.asarray(floor_cells, dtype=np.int64)] = True
     return maps
 
 
@@ -103,7 +103,7 @@ def mask_target(mask_voxels: np.ndarray, observed: np.ndarray) -> tuple[np.ndarr
     return target / target.sum(), 1.0
 
 
-def step_bev(state_voxels: np.ndarray, state_classes: np.ndarray, reachable_cells: np.ndarray,
+def step_bev(state_voxels: np.ndarray, state_classes: np.ndarray, floor_cells: np.ndarray,
              past_masks: np.ndarray, subgoal_type: int | None, argument: int | None) -> np.ndarray:
     """(NUM_BEV_CHANNELS, NUM_CELLS) bool BEV input of the mask head for one subgoal step.
 
@@ -112,7 +112,7 @@ def step_bev(state_voxels: np.ndarray, state_classes: np.ndarray, reachable_cell
     is None, e.g. before the action predictor has chosen them at inference).
     """
     bev = np.zeros((NUM_BEV_CHANNELS, NUM_CELLS), dtype=bool)
-    bev[:NUM_AFFORDANCE] = affordance_maps(state_voxels, state_classes, reachable_cells)
+    bev[:NUM_AFFORDANCE] = affordance_maps(state_voxels, state_classes, floor_cells)
     bev[PAST_OFFSET:PROPOSAL_OFFSET] = past_masks
     if subgoal_type is not None and argument:
         occupied = voxel_cells(class_occupancy(state_voxels, state_classes, argument))

@@ -43,12 +43,12 @@ class PastSubgoal:
 @dataclass(frozen=True)
 class StateView:
     """What the agent knows now: voxel map (flat indices + class indices into ARGUMENT_CLASSES), held
-    object class name ('' if none) and the scene's reachable floor cells (flat ix*61+iz)."""
+    object class name ('' if none) and the floor cells it has seen (flat ix*61+iz)."""
 
     state_voxels: np.ndarray
     state_classes: np.ndarray
     held_class: str = ""
-    reachable_cells: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    floor_cells: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
 
 @dataclass(frozen=True)
@@ -89,7 +89,7 @@ class SubgoalPredictor:
         past = np.zeros((NUM_TYPES, NUM_CELLS), dtype=bool)
         for h in history:
             past[TYPE_INDEX[h.type]] |= cell_map(voxel_cells(h.mask_voxels))
-        bev = step_bev(state.state_voxels, state.state_classes, state.reachable_cells, past, None, None)
+        bev = step_bev(state.state_voxels, state.state_classes, state.floor_cells, past, None, None)
         tok = self.tokenizer([instruction], padding=True, truncation=True,
                              max_length=self.model.cfg.max_text_len, return_tensors="pt")
         as_long = lambda xs: torch.tensor([xs], dtype=torch.long)

@@ -56,15 +56,15 @@ class SubgoalColumns:
     mask_voxels: Ragged
     state_voxels: Ragged
     state_classes: Ragged  # shares offsets with state_voxels
+    state_floor: Ragged  # the floor cells seen (flat ix*61 + iz): the map's ground channel
 
 
 @dataclass(frozen=True)
 class SplitData:
-    """A split's episodes, subgoal columns and each scene's reachable cells."""
+    """A split's episodes and subgoal columns."""
 
     episodes: list[EpisodeRef]
     subgoals: SubgoalColumns
-    reachable: dict[int, np.ndarray]
 
 
 def _read_table(directory: Path, prefix: str, required: bool = True) -> pa.Table | None:
@@ -131,6 +131,7 @@ def _subgoal_columns(table: pa.Table, remap: np.ndarray) -> SubgoalColumns:
         mask_voxels=_ragged(table.column("mask_voxels"), np.int64),
         state_voxels=_ragged(table.column("state_voxels"), np.int64),
         state_classes=Ragged(remap[state_classes.values], state_classes.offsets),
+        state_floor=_ragged(table.column("state_floor"), np.int64),
     )
 
 
@@ -140,15 +141,6 @@ def _task_ranges(task_ids: list[str]) -> dict[str, tuple[int, int]]:
     starts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
     stops = np.r_[starts[1:], len(ids)]
     return {ids[s]: (int(s), int(e)) for s, e in zip(starts, stops)}
-
-
-def _reachable(directory: Path) -> dict[int, np.ndarray]:
-    """Scene number → reachable floor cells (empty dict when the split has no scenes table)."""
-    table = _read_table(directory, "scenes", required=False)
-    if table is None:
-        return {}
-    cells = _ragged(table.column("reachable_cells"), np.int64)
-    return {int(s): cells.row(i) for i, s in enumerate(table.column("scene_num").to_pylist())}
 
 
 def load_split(directory: Path | str, limit_episodes: int | None = None) -> SplitData:
@@ -170,4 +162,4 @@ def load_split(directory: Path | str, limit_episodes: int | None = None) -> Spli
             episodes.append(EpisodeRef(tid, int(rep), text or "", start, stop, int(scene_of.get(tid, -1))))
     if not episodes:
         raise ShardError(f"no episode in {directory} has subgoal rows")
-    return SplitData(episodes[:limit_episodes] if limit_episodes else episodes, subgoals, _reachable(directory))
+    return SplitData(episodes[:limit_episodes] if limit_episodes else episodes, subgoals)

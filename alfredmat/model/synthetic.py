@@ -18,6 +18,7 @@ from alfredmat.model.config import ModelConfig
 from alfredmat.model.features import GRID_X, GRID_Y, GRID_Z
 from alfredmat.model.language import TinyLMConfig
 from alfredmat.preprocess.manifest import Manifest
+from alfredmat.preprocess.schema import FORMAT_VERSION
 
 _OBJECTS = ("Apple", "Mug", "Tomato", "Potato", "Cup", "Book", "Knife", "CellPhone")
 _RECEPTACLES = ("CounterTop", "Fridge", "Microwave", "SinkBasin", "Cabinet", "DiningTable")
@@ -61,7 +62,7 @@ def _state(scene: dict[str, np.ndarray], seen: list[str]) -> tuple[list[int], li
     return np.concatenate(vox).tolist(), np.concatenate(cls).tolist()
 
 
-def _subgoal_rows(task_id: str, plan: list[tuple[str, str]], scene: dict[str, np.ndarray],
+def _subgoal_rows(task_id: str, plan: list[tuple[str, str]], scene: dict[str, np.ndarray], floor: np.ndarray,
                   rng: np.random.Generator) -> list[dict]:
     """Subgoal rows of one trajectory, the final Stop included, with a growing observed state."""
     order = list(rng.permutation(list(scene)))
@@ -74,7 +75,8 @@ def _subgoal_rows(task_id: str, plan: list[tuple[str, str]], scene: dict[str, np
                      "pose_x": float(rng.normal()), "pose_z": float(rng.normal()),
                      "pose_rotation": 90 * int(rng.integers(4)), "pose_horizon": 30,
                      "mask_voxels": scene[arg].tolist() if arg else [], "state_voxels": voxels,
-                     "state_classes": classes, "held_class": held})
+                     "state_classes": classes, "held_class": held,
+                     "state_floor": floor[: 200 + 100 * k].tolist()})
         held = arg if action == "PickupObject" else ("" if action == "PutObject" else held)
     return rows
 
@@ -82,6 +84,7 @@ def _subgoal_rows(task_id: str, plan: list[tuple[str, str]], scene: dict[str, np
 _SCHEMA_LISTS = {
     "mask_voxels": pa.list_(pa.int32()), "state_voxels": pa.list_(pa.int32()),
     "state_classes": pa.list_(pa.int16()), "reachable_cells": pa.list_(pa.int32()),
+    "state_floor": pa.list_(pa.int32()),
     "high_descs": pa.list_(pa.string()),
 }
 
@@ -93,7 +96,7 @@ def _write(rows: list[dict], path: Path) -> None:
     pq.write_table(pa.Table.from_arrays(arrays, names=names), path)
 
 
-def _trajectory(i: int, split: str, scene_num: int, scene: dict, rng: np.random.Generator
+def _trajectory(i: int, split: str, scene_num: int, scene: dict, floor: np.ndarray, rng: np.random.Generator
                 ) -> tuple[dict, list[dict], list[dict]]:
     """One trajectory row, its subgoal rows and its annotations."""
     task_type = list(_TEMPLATES)[int(rng.integers(len(_TEMPLATES)))]
@@ -106,23 +109,24 @@ def _trajectory(i: int, split: str, scene_num: int, scene: dict, rng: np.random.
             "toggle_target": "", "expert_low_actions": 10 * len(plan), "grid_origin_x": 0.0, "grid_origin_z": 0.0}
     anns = [{"task_id": task_id, "repeat_idx": r, "task_desc": text.format(x=x.lower(), y=y.lower()),
              "high_descs": [f"step {k}" for k in range(len(plan))]} for r in range(int(rng.integers(1, 3)))]
-    return traj, _subgoal_rows(task_id, plan, scene, rng), anns
+    return traj, _subgoal_rows(task_id, plan, scene, floor, rng), anns
 
 
 def write_synthetic_split(directory: Path | str, n_trajectories: int = 12, n_scenes: int = 3, seed: int = 0,
-                          split: str = "train", format_version: str = "1.0") -> Path:
+                          split: str = "train", format_version: str = FORMAT_VERSION) -> Path:
     """Write a split directory with manifest.json and the four tables; returns the directory."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     scenes = {s: _scene(rng) for s in range(1, n_scenes + 1)}
+    floors = {s: _reachable(rng) for s in scenes}
     trajs, subs, anns = [], [], []
     for i in range(n_trajectories):
         s = int(rng.integers(1, n_scenes + 1))
-        t, sg, an = _trajectory(i, split, s, scenes[s], rng)
+        t, sg, an = _trajectory(i, split, s, scenes[s], floors[s], rng)
         trajs.append(t), subs.extend(sg), anns.extend(an)
     scene_rows = [{"scene_num": s, "grid_origin_x": 0.0, "grid_origin_z": 0.0,
-                   "reachable_cells": _reachable(rng).tolist()} for s in scenes]
+                   "reachable_cells": floors[s].tolist()} for s in scenes]
     for name, rows in (("trajectories", trajs), ("annotations", anns), ("subgoals", subs), ("scenes", scene_rows)):
         _write(rows, directory / f"{name}-00000.parquet")
     Manifest(split=split, source_root="synthetic", has_plans=True, format_version=format_version,

@@ -38,6 +38,7 @@ class Manifest:
     shards: dict[str, list[dict]] = field(default_factory=dict)
     rejected: list[dict] = field(default_factory=list)
     config: dict = field(default_factory=dict)
+    inventory: dict = field(default_factory=dict)  # the static-object inventory used: file, digest, provenance
     note: str = ""
 
     def write(self, directory: Path) -> None:

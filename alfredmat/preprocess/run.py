@@ -21,6 +21,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from alfredmat.alfred.inventory import INVENTORY_FILE, Inventory, inventory_for
 from alfredmat.alfred.layout import load_layout
 from alfredmat.alfred.splits import SPLIT_ALIASES, SPLITS, AlfredRoot, group_by_task
 from alfredmat.alfred.trajectory import TrajectoryError
@@ -44,6 +45,7 @@ class PreprocessConfig:
     strict: bool = False
     chunk_size: int = 256
     show_progress: bool = True
+    inventory: str | None = None  # a static-object inventory file; default: built from the root (cached)
 
     def __post_init__(self) -> None:
         self.splits = tuple(SPLIT_ALIASES.get(s, s) for s in self.splits)
@@ -67,32 +69,41 @@ class SplitReport:
 
 
 def run(cfg: PreprocessConfig) -> list[SplitReport]:
-    """Preprocess every requested split; returns per-split counts and rejects."""
+    """Preprocess every requested split; returns per-split counts and rejects.
+
+    The floor plans' furniture comes from one inventory (alfred/inventory.py), written to
+    `<out>/inventory.json` first; evaluation uses the same table."""
     root = AlfredRoot.find(cfg.alfred_root)
-    return [_run_split(cfg, root, split) for split in cfg.splits]
+    inv = inventory_for(root.root, cfg.inventory)
+    inv_path = Path(cfg.out) / INVENTORY_FILE
+    if not inv_path.is_file() or Inventory.load(inv_path).digest() != inv.digest():
+        inv.save(inv_path)
+    return [_run_split(cfg, root, split, inv_path, inv.digest()) for split in cfg.splits]
 
 
-def _chunks(root: AlfredRoot, split: str, size: int) -> list[list[TaskJob]]:
+def _chunks(root: AlfredRoot, split: str, size: int, inventory: Path) -> list[list[TaskJob]]:
     tasks = group_by_task(root.episodes(split))
-    jobs = [TaskJob(str(root.root), split, t, tuple(r)) for t, r in tasks.items()]
+    jobs = [TaskJob(str(root.root), split, t, tuple(r), str(inventory)) for t, r in tasks.items()]
     return [jobs[i:i + size] for i in range(0, len(jobs), size)]
 
 
-def _run_split(cfg: PreprocessConfig, root: AlfredRoot, split: str) -> SplitReport:
+def _run_split(cfg: PreprocessConfig, root: AlfredRoot, split: str, inventory: Path, digest: str) -> SplitReport:
     import time
 
     t0 = time.perf_counter()
     out = Path(cfg.out) / split
     (out / CHUNK_DIR).mkdir(parents=True, exist_ok=True)
-    chunks = _chunks(root, split, cfg.chunk_size)
-    pending = [i for i in range(len(chunks)) if not _chunk_done(out, i)]
+    chunks = _chunks(root, split, cfg.chunk_size, inventory)
+    pending = [i for i in range(len(chunks)) if not _chunk_done(out, i, digest)]
     total = sum(len(chunks[i]) for i in pending)
     with progress_bar(f"preprocess {split}", total, "traj", enabled=cfg.show_progress) as advance:
         for index, results in _process(cfg, [(i, chunks[i]) for i in pending]):
-            _write_chunk(out, index, results)
+            _write_chunk(out, index, results, digest)
             advance(len(results))
     records = [_read_record(out, i) for i in range(len(chunks))]
     manifest = _manifest(cfg, root, split, out, records)
+    manifest.inventory = {"file": str(inventory.resolve()), "digest": digest,
+                          **Inventory.load(inventory).provenance}
     manifest.write(out)
     return SplitReport(split, manifest.counts, manifest.rejected, time.perf_counter() - t0)
 
@@ -126,10 +137,13 @@ def _record_path(out: Path, index: int) -> Path:
     return out / CHUNK_DIR / f"chunk-{index:05d}.json"
 
 
-def _chunk_done(out: Path, index: int) -> bool:
-    """A chunk is done when its record exists and every shard it lists is a readable Parquet file."""
+def _chunk_done(out: Path, index: int, digest: str) -> bool:
+    """A chunk is done when its record exists, was made with this inventory, and every shard it lists is
+    a readable Parquet file."""
     try:
         rec = _read_record(out, index)
+        if rec.get("inventory") != digest:
+            return False
         for name in rec["files"].values():
             pq.read_metadata(out / name)
         return True
@@ -141,7 +155,7 @@ def _read_record(out: Path, index: int) -> dict:
     return json.loads(_record_path(out, index).read_text())
 
 
-def _write_chunk(out: Path, index: int, results: list[TaskResult]) -> None:
+def _write_chunk(out: Path, index: int, results: list[TaskResult], digest: str) -> None:
     rows = {
         "trajectories": [r.trajectory for r in results if r.trajectory is not None],
         "annotations": [a for r in results for a in r.annotations],
@@ -153,7 +167,7 @@ def _write_chunk(out: Path, index: int, results: list[TaskResult]) -> None:
         if rows[table]:
             files[table] = shard_name(table, index)
             write_table(out / files[table], table, rows[table])
-    record = {"index": index, "files": files, "counts": counts,
+    record = {"index": index, "inventory": digest, "files": files, "counts": counts,
               "rejected": [x for r in results for x in r.rejects],
               "scenes": sorted({r.scene_num for r in results if r.scene_num is not None and r.trajectory})}
     atomic_write_text(_record_path(out, index), json.dumps(record, indent=1) + "\n")

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import pyarrow as pa
 
-FORMAT_VERSION = "1.0"
+# 2.0: maps from the symbolic world's replay of the expert (floor-plan furniture, opening spin, pieces only
+# once sliced) and the observed floor (`state_floor`); 1.0 shards leaked the plan into the map.
+FORMAT_VERSION = "2.0"
 SHARD_TEMPLATE = "{table}-{index:05d}.parquet"
 TABLES = ("trajectories", "annotations", "subgoals")
 
@@ -25,7 +27,7 @@ SCHEMAS: dict[str, pa.Schema] = {
         ("pose_x", pa.float64()), ("pose_z", pa.float64()), ("pose_rotation", pa.int32()),
         ("pose_horizon", pa.int32()), ("mask_voxels", pa.list_(pa.int32())),
         ("state_voxels", pa.list_(pa.int32())), ("state_classes", pa.list_(pa.int16())),
-        ("held_class", pa.string()),
+        ("held_class", pa.string()), ("state_floor", pa.list_(pa.int32())),
     ]),
     "scenes": pa.schema([
         ("scene_num", pa.int32()), ("grid_origin_x", pa.float64()), ("grid_origin_z", pa.float64()),

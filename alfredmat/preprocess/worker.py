@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
 
+from alfredmat.alfred.inventory import Inventory
 from alfredmat.alfred.layout import load_layout
 from alfredmat.alfred.masks import MaskError
 from alfredmat.alfred.splits import AlfredRoot
@@ -19,6 +22,7 @@ class TaskJob:
     split: str
     task: str
     repeat_idxs: tuple[int, ...]
+    inventory: str = ""  # the static-object inventory file (empty: no furniture beyond openable.json)
 
 
 @dataclass
@@ -35,7 +39,7 @@ class TaskResult:
 
 def process_task(job: TaskJob) -> TaskResult:
     """Build one trajectory's rows; bad data becomes a reject with a one-line reason, never a raise."""
-    root = AlfredRoot(__import__("pathlib").Path(job.root))
+    root = AlfredRoot(Path(job.root))
     path = root.traj_path(job.split, job.task)
     res = TaskResult(job.task)
     try:
@@ -56,7 +60,8 @@ def _fill(res: TaskResult, job: TaskJob, root: AlfredRoot, path) -> None:
     layout = load_layout(str(root.layouts), traj.scene_num) if traj.has_plan else None
     if not traj.has_plan and not job.split.startswith("tests"):
         raise TrajectoryError("missing key traj.plan")
-    subgoals = subgoal_rows(traj, layout) if layout is not None else []
+    static = _inventory(job.inventory).static_ids(traj.scene_num) if job.inventory else ()
+    subgoals = subgoal_rows(traj, layout, static) if layout is not None else []
     for r in job.repeat_idxs:
         if not 0 <= r < len(traj.annotations):
             res.rejects.append({"path": str(path), "reason": f"split entry repeat_idx {r} has no annotation "
@@ -68,3 +73,8 @@ def _fill(res: TaskResult, job: TaskJob, root: AlfredRoot, path) -> None:
     res.trajectory = trajectory_row(traj, job.split, layout)
     res.subgoals = subgoals
     res.scene_num = traj.scene_num
+
+
+@lru_cache(maxsize=2)
+def _inventory(path: str) -> Inventory:
+    return Inventory.load(Path(path))

@@ -1,9 +1,12 @@
 """THOR's seven interactions: preconditions (a failure returns its reason) and effects.
 
 Each rule checks everything before it changes anything, so a failed action leaves the world as it was.
-The wrapper sets follow ALFRED's environment (alfred-format.md §6): a successful ToggleObjectOn of a
-Microwave heats its contents, CloseObject of a Fridge cools its contents, ToggleObjectOn of a Faucet
-cleans the contents of the sink basin nearest to it.
+The wrapper sets follow ALFRED's environment wrapper (env/thor_env.py, `update_states`): a successful
+ToggleObjectOn of anything whose id names a Microwave adds the contents of the scene's first Microwave to
+`heated`; CloseObject of a Fridge adds the first Fridge's contents to `cooled`; ToggleObjectOn of a Faucet
+adds the contents of the *visible* SinkBasin closest to the faucet to `cleaned`. The wrapper replaces the
+set by an empty one when that receptacle reports `receptacleObjectIds` = None; THOR reports a list
+(empty or not) for every receptacle, so on our metadata (export.py) the sets only grow, as in THOR.
 """
 
 from __future__ import annotations
@@ -120,28 +123,57 @@ def _open(w: World, o: WorldObject, reach: ReachRule) -> str | None:
 
 def _close(w: World, o: WorldObject, reach: ReachRule) -> str | None:
     why = _switch(w, o, reach, "openable", "is_open", False, "already closed")
-    if why is None and o.object_type == "Fridge":
-        w.cooled.update(o.contents)
+    if why is None and "Fridge" in o.object_id:
+        _update_set(w.cooled, _first_of_type(w, "Fridge"))
     return why
 
 
 def _toggle_on(w: World, o: WorldObject, reach: ReachRule) -> str | None:
     why = _switch(w, o, reach, "toggleable", "is_toggled", True, "already on")
-    if why is None and o.object_type == "Microwave":
-        w.heated.update(o.contents)
-    elif why is None and o.object_type == "Faucet":
-        _clean_under(w, o)
+    if why is None and "Microwave" in o.object_id:
+        _update_set(w.heated, _first_of_type(w, "Microwave"))
+    elif why is None and "Faucet" in o.object_id:
+        basin = _closest_visible(w, "SinkBasin", o)
+        _update_set(w.cleaned, basin)
+        for oid in basin.contents if basin is not None else ():
+            w.objects[oid].is_dirty = False
     return why
 
 
-def _clean_under(w: World, faucet: WorldObject) -> None:
-    basins = [b for b in w.objects.values() if b.object_type == "SinkBasin"]
-    if not basins:
+def receptacle_object_ids(o: WorldObject) -> list[str] | None:
+    """THOR's `receptacleObjectIds`: a list for every receptacle, None for anything else."""
+    return list(o.contents) if o.receptacle else None
+
+
+def _update_set(target: set[str], rec: WorldObject | None) -> None:
+    """ALFRED's `s = s | set(ids) if ids is not None else set()`; no such receptacle: unchanged (ALFRED
+    would raise, ending the episode)."""
+    if rec is None:
         return
-    basin = min(basins, key=lambda b: math.dist(b.position, faucet.position))
-    w.cleaned.update(basin.contents)
-    for oid in basin.contents:
-        w.objects[oid].is_dirty = False
+    ids = receptacle_object_ids(rec)
+    if ids is None:
+        target.clear()
+    else:
+        target.update(ids)
+
+
+def _first_of_type(w: World, object_type: str) -> WorldObject | None:
+    """ALFRED's `get_objects_of_type(t, metadata)[0]`: the first in metadata (objectId) order."""
+    return next((o for k, o in sorted(w.objects.items()) if o.object_type == object_type and k not in w.removed),
+                None)
+
+
+def _closest_visible(w: World, object_type: str, ref: WorldObject) -> WorldObject | None:
+    """ALFRED's `get_obj_of_type_closest_to_obj`: among the visible objects of the type, the closest to `ref`."""
+    cands = [o for o in w.objects.values() if o.object_type == object_type and is_visible(w, o)]
+    return min(cands, key=lambda b: math.dist(b.position, ref.position)) if cands else None
+
+
+def is_visible(w: World, o: WorldObject) -> bool:
+    """THOR's `visible` flag: in view within the visibility distance, not hidden, not in the hand."""
+    if o.object_id in w.removed or w.in_hand(o.object_id) or w.hidden(o.object_id):
+        return False
+    return touch_failure(w, o) is None
 
 
 def _toggle_off(w: World, o: WorldObject, reach: ReachRule) -> str | None:

@@ -14,6 +14,7 @@ import json
 from collections import defaultdict
 
 from alfredmat.alfred.geometry import Pose
+from alfredmat.alfred.inventory import inventory_for
 from alfredmat.alfred.layout import load_layout
 from alfredmat.alfred.splits import AlfredRoot, group_by_task
 from alfredmat.alfred.trajectory import TrajectoryError, read_trajectory
@@ -28,6 +29,7 @@ from alfredmat.sim.setup import episode_world
 def interaction_offsets(root: str, split: str, every: int = 1) -> dict[str, list[Offset]]:
     """Per target class, the offsets of every expert interaction (every `every`-th trajectory)."""
     ar = AlfredRoot.find(root)
+    inventory = inventory_for(ar.root)
     samples: dict[str, list[Offset]] = defaultdict(list)
 
     def record(pose: Pose, object_type: str, position: tuple[float, float, float]) -> None:
@@ -39,8 +41,9 @@ def interaction_offsets(root: str, split: str, every: int = 1) -> dict[str, list
             layout = load_layout(str(ar.layouts), traj.scene_num)
         except TrajectoryError:
             continue
-        runner = Runner(episode_world(traj, layout), layout.grid, Limits(), observe=False, reach=record)
-        run_episode(runner, ExpertPolicy(), EpisodeContext(traj.task_id, 0, traj.task_type, "", traj))
+        world = episode_world(traj, layout, inventory.static_ids(traj.scene_num), expert_path=True)
+        runner = Runner(world, layout.grid, Limits(), observe=False, reach=record)
+        run_episode(runner, ExpertPolicy(traj, objects=world.objects, observes=False), EpisodeContext(traj.task_id, 0, ""))
     return dict(samples)
 
 

@@ -1,5 +1,8 @@
-"""One closed-loop episode: a public `step` that counts steps and failures, and the subgoal loop
-(predict → ground → explore if unseen → navigate → interact) that any `Policy` drives.
+"""One closed-loop episode: a public `step` that counts steps and failures and updates the agent's map.
+
+The map is built here and nowhere else: evaluation drives a `Runner` through the subgoal loop
+(sim/loop.py), preprocessing drives one through the expert's own low-level actions
+(preprocess/samples.py), so a training map and a test map of the same moment are the same map.
 """
 
 from __future__ import annotations
@@ -9,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from alfredmat.alfred.geometry import VoxelGrid, step_pose
-from alfredmat.alfred.observe import ObservedMap, look_around, visible
+from alfredmat.alfred.observe import FLOOR_Y_M, OPENING_SPIN, ObservedMap, visible
 from alfredmat.alfred.vocab import INTERACTIONS, NAVIGATION_ACTIONS
 from alfredmat.sim.actions import ReachRule, interact
 from alfredmat.sim.reach import reach_failure
@@ -49,10 +52,17 @@ class Runner:
     failures: int = 0
     end_reason: str = ""
     seen: ObservedMap | None = None
+    _floor_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)
+    _floor_flat: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
+    _visible_cache: tuple[list[str], np.ndarray, set[str]] | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if self.observe:
             self.seen = ObservedMap(self.grid)
+            cells = sorted(self.world.floor)
+            xz = np.array(cells, dtype=np.float64).reshape(-1, 2) * 0.25
+            self._floor_points = np.column_stack([xz[:, 0], np.full(len(xz), FLOOR_Y_M), xz[:, 1]])
+            self._floor_flat = self.grid.flat_cells_2d(xz)
             self._look()
 
     @property
@@ -97,20 +107,29 @@ class Runner:
 
     def _after(self, action: str, target_id: str | None) -> None:
         assert self.seen is not None
+        if action in INTERACTIONS:
+            self._visible_cache = None  # only interactions move, hide or reveal objects
         if action == "PickupObject" and self.world.held:
             self.seen.move(self.world.held, None)
+        elif action == "SliceObject" and target_id:
+            self.seen.move(target_id, None)  # the whole object is gone; its pieces are seen below
         self._look()
 
     def _look(self) -> None:
-        """Record what the camera sees now (the shared observation model)."""
+        """Record what the camera sees now (the shared observation model): objects and floor."""
         assert self.seen is not None
         w = self.world
-        ids = [oid for oid in w.objects if oid not in w.removed and not w.in_hand(oid)]
+        camera = w.camera()
+        if len(self._floor_points):
+            self.seen.observe_floor(self._floor_flat[camera.in_view(self._floor_points)])
+        if self._visible_cache is None:
+            ids = [oid for oid in w.objects if oid not in w.removed and not w.in_hand(oid)]
+            pos = np.array([w.objects[i].position for i in ids]).reshape(-1, 3)
+            self._visible_cache = (ids, pos, {i for i in ids if w.hidden(i)})
+        ids, pos, hidden = self._visible_cache
         if not ids:
             return
-        pos = np.array([w.objects[i].position for i in ids])
-        hidden = {i for i in ids if w.hidden(i)}
-        vis = visible(w.camera(), ids, pos, hidden)
+        vis = visible(camera, ids, pos, hidden)
         idx = {oid: k for k, oid in enumerate(ids)}
         self.seen.observe(vis, [w.objects[i].object_type for i in vis], pos[[idx[i] for i in vis]])
 
@@ -121,7 +140,31 @@ class Runner:
                 return False
         return True
 
-    def initial_look_around(self) -> None:
-        """HLSM's opening spin: three left turns (four views), each a counted step."""
-        for _ in look_around(self.world.pose)[1:]:
-            self.step("RotateLeft_90")
+    def opening_spin(self) -> None:
+        """HLSM's opening look-around: four left turns (every heading seen, back to the start heading),
+        each a counted step. Every policy that observes starts with it, in training data too."""
+        self.walk(OPENING_SPIN)
+
+    def snapshot(self) -> MapSnapshot:
+        """The agent's map now, in the shard columns' encoding."""
+        assert self.seen is not None
+        vox, cls = self.seen.voxels()
+        w = self.world
+        held = w.objects[w.held].object_type if w.held else ""
+        return MapSnapshot(vox, cls, self.seen.floor_cells(), held)
+
+
+@dataclass(frozen=True)
+class MapSnapshot:
+    """The map at one moment: object voxels with their class indices, observed floor cells, held class."""
+
+    state_voxels: np.ndarray  # int32 flat voxel indices, sorted with their classes
+    state_classes: np.ndarray  # int16 argument-class index per voxel
+    state_floor: np.ndarray  # int32 flat 2-D cells ix·61 + iz
+    held_class: str
+
+    def to_json(self, subgoal_index: int) -> dict:
+        """One line of observations/<task_id>_<repeat_idx>.jsonl (design.md contract)."""
+        return {"subgoal_index": subgoal_index, "state_voxels": self.state_voxels.tolist(),
+                "state_classes": self.state_classes.tolist(), "state_floor": self.state_floor.tolist(),
+                "held_class": self.held_class}

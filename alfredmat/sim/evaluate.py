@@ -8,6 +8,7 @@ configuration skips what is done. Unreadable trajectories get one stderr line an
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from collections.abc import Callable
@@ -16,6 +17,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+from alfredmat.alfred.inventory import Inventory, inventory_for
 from alfredmat.alfred.layout import load_layout
 from alfredmat.alfred.splits import SPLIT_ALIASES, AlfredRoot, Episode
 from alfredmat.alfred.trajectory import Trajectory, TrajectoryError, read_trajectory
@@ -28,6 +30,8 @@ from alfredmat.sim.metrics import results
 from alfredmat.sim.policy import EpisodeContext, Policy
 from alfredmat.sim.records import RunDir
 from alfredmat.sim.setup import episode_world
+from alfredmat.sim.state import World
+from alfredmat.util.io import atomic_write_text
 
 POLICIES = ("expert", "model")
 SCORABLE = ("train", "valid_seen", "valid_unseen")
@@ -54,7 +58,11 @@ class EvalConfig:
             types (the split lists the trials grouped, so its first N are not representative).
         max_subgoals: stop each episode after K subgoals (partial final states).
         dump_states: write states/<task_id>_<repeat_idx>.json (design.md contract).
-        expert_nav: "expert" walks to the expert's dead-reckoned poses, "computed" lets the world choose.
+        dump_observations: write observations/<task_id>_<repeat_idx>.jsonl, the agent's map at every
+            issued subgoal in the shard columns' encoding (design.md contract).
+        expert_nav: "expert" walks to the expert's dead-reckoned poses, "computed" lets the world choose
+            (no borrowed cells: what a model gets), "replay" takes the expert's own low-level steps.
+        inventory: the static-object inventory file (default: the root's, built once and cached).
         limits: ALFRED's episode bounds.
     """
 
@@ -65,7 +73,9 @@ class EvalConfig:
     limit: int | None = None
     max_subgoals: int | None = None
     dump_states: bool = False
+    dump_observations: bool = False
     expert_nav: str = "expert"
+    inventory: str | None = None
     limits: Limits = field(default_factory=Limits)
     run: str | None = None
     checkpoint: str | None = None
@@ -98,20 +108,18 @@ class EvalConfig:
     def identity(self) -> dict[str, Any]:
         """The fields a resumed run must share with the recorded one."""
         d = asdict(self)
-        d.pop("out")
-        d.pop("limit")
-        d.pop("every")
+        for k in ("out", "limit", "every"):
+            d.pop(k)
         return d
 
 
-def make_policy(cfg: EvalConfig) -> Policy:
-    """The configured policy (a model is loaded once per process)."""
+def make_policy(cfg: EvalConfig, traj: Trajectory, world: World) -> Policy:
+    """The configured policy (a model is loaded once per process). Only the expert is given the plan."""
     if cfg.policy == "model":
         from alfredmat.evaluate.model_policy import ModelPolicy
 
-        predictor = _predictor(cfg.checkpoint or cfg.run, cfg.device)
-        return ModelPolicy(predictor, str(AlfredRoot.find(cfg.alfred_root).layouts), cfg.sample, cfg.seed)
-    return ExpertPolicy(nav=cfg.expert_nav)
+        return ModelPolicy(_predictor(cfg.checkpoint or cfg.run, cfg.device), cfg.sample, cfg.seed)
+    return ExpertPolicy(traj, nav=cfg.expert_nav, objects=world.objects)
 
 
 @lru_cache(maxsize=2)
@@ -126,7 +134,8 @@ def _trajectory(path: str) -> Trajectory:
     return read_trajectory(path)
 
 
-def evaluate_episode(ar: AlfredRoot, ep: Episode, cfg: EvalConfig, states_dir: Path | None) -> dict[str, Any]:
+def evaluate_episode(ar: AlfredRoot, ep: Episode, cfg: EvalConfig, states_dir: Path | None,
+                     inventory: Inventory | None = None, observations_dir: Path | None = None) -> dict[str, Any]:
     """Run one episode; returns its episodes.jsonl record (TrajectoryError for an unusable file)."""
     traj = _trajectory(str(ar.traj_path(ep.split, ep.task)))
     if not traj.has_plan or traj.pddl is None:
@@ -134,11 +143,17 @@ def evaluate_episode(ar: AlfredRoot, ep: Episode, cfg: EvalConfig, states_dir: P
     if not 0 <= ep.repeat_idx < len(traj.annotations):
         raise TrajectoryError(f"repeat_idx {ep.repeat_idx} outside {len(traj.annotations)} annotations")
     layout = load_layout(str(ar.layouts), traj.scene_num)
-    world = episode_world(traj, layout)
-    policy = make_policy(cfg)
+    static = inventory.static_ids(traj.scene_num) if inventory is not None else ()
+    expert_path = cfg.policy == "expert" and cfg.expert_nav in ("expert", "replay")
+    world = episode_world(traj, layout, static, expert_path=expert_path)
+    policy = make_policy(cfg, traj, world)
     runner = Runner(world, layout.grid, cfg.limits, observe=policy.observes)
     goal = traj.annotations[ep.repeat_idx].task_desc
-    outcomes = run_episode(runner, policy, EpisodeContext(traj.task_id, ep.repeat_idx, traj.task_type, goal, traj))
+    maps: list[str] = []
+    dump = (lambda k, snap: maps.append(json.dumps(snap.to_json(k)))) if observations_dir is not None else None
+    outcomes = run_episode(runner, policy, EpisodeContext(traj.task_id, ep.repeat_idx, goal), on_subgoal=dump)
+    if observations_dir is not None:
+        atomic_write_text(observations_dir / f"{traj.task_id}_{ep.repeat_idx}.jsonl", "".join(m + "\n" for m in maps))
     meta = metadata(world)
     sets = WrapperSets(frozenset(world.heated), frozenset(world.cooled), frozenset(world.cleaned))
     s, ts = goal_conditions(traj.task_type, Targets.from_pddl(traj.pddl), meta, sets)
@@ -162,10 +177,14 @@ def run(cfg: EvalConfig, progress: Callable[[int, int], Any] | None = None) -> d
     done = rundir.finished()
     todo = [e for e in episodes if (e.task, e.repeat_idx) not in done]
     states = rundir.path / "states" if cfg.dump_states else None
+    observations = rundir.path / "observations" if cfg.dump_observations else None
+    if observations is not None:
+        observations.mkdir(parents=True, exist_ok=True)
+    inventory = inventory_for(ar.root, cfg.inventory)
     with rundir.appender() as append:
         for i, ep in enumerate(todo):
             try:
-                rec = evaluate_episode(ar, ep, cfg, states)
+                rec = evaluate_episode(ar, ep, cfg, states, inventory, observations)
             except TrajectoryError as e:
                 path = ar.traj_path(ep.split, ep.task)
                 print(f"{path}: {e}", file=sys.stderr)
@@ -175,7 +194,8 @@ def run(cfg: EvalConfig, progress: Callable[[int, int], Any] | None = None) -> d
                 progress(len(episodes) - len(todo) + i + 1, len(episodes))
     wanted = {(e.task, e.repeat_idx) for e in episodes}
     recs = [r for r in rundir.records() if (r["task"], r["repeat_idx"]) in wanted]
-    res = results(recs, {**asdict(cfg), "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S")})
+    res = results(recs, {**asdict(cfg), "inventory_digest": inventory.digest(),
+                         "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S")})
     if cfg.policy == "model":
         res.update(_teacher_forced(cfg, rundir.path))
     RunDir.write_json(rundir.path / "results.json", res)

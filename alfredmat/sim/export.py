@@ -4,15 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from alfredmat.sim.actions import touch_failure
+from alfredmat.sim.actions import is_visible, receptacle_object_ids
 from alfredmat.sim.state import World, WorldObject
-
-
-def is_visible(w: World, o: WorldObject) -> bool:
-    """THOR's `visible` flag: in view within the visibility distance, not hidden, not in the hand."""
-    if w.in_hand(o.object_id) or w.hidden(o.object_id):
-        return False
-    return touch_failure(w, o) is None
 
 
 def object_metadata(w: World, o: WorldObject) -> dict[str, Any]:
@@ -22,7 +15,7 @@ def object_metadata(w: World, o: WorldObject) -> dict[str, Any]:
         "pickupable": o.pickupable, "receptacle": o.receptacle, "toggleable": o.toggleable,
         "openable": o.openable, "isToggled": o.is_toggled, "isOpen": o.is_open,
         "isSliced": o.is_sliced, "isDirty": o.is_dirty, "visible": is_visible(w, o),
-        "receptacleObjectIds": list(o.contents) if o.receptacle else None,
+        "receptacleObjectIds": receptacle_object_ids(o),
         "parentReceptacles": [o.parent] if o.parent is not None else None,
         "position": dict(zip("xyz", (round(v, 3) for v in o.position))),
     }

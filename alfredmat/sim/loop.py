@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
-from alfredmat.sim.episode import Runner
+from alfredmat.sim.episode import MapSnapshot, Runner
 from alfredmat.sim.navigation import (
     exploration_waypoints,
     horizon_towards,
@@ -18,15 +20,23 @@ from alfredmat.sim.reach import reach_failure
 from alfredmat.sim.state import cell_of
 
 
-def run_episode(runner: Runner, policy: Policy, ctx: EpisodeContext) -> list[Outcome]:
-    """Drive the episode to Stop, a limit or `max_subgoals`; returns every subgoal's outcome."""
+def run_episode(runner: Runner, policy: Policy, ctx: EpisodeContext,
+                on_subgoal: Callable[[int, MapSnapshot], None] | None = None) -> list[Outcome]:
+    """Drive the episode to Stop, a limit or `max_subgoals`; returns every subgoal's outcome.
+
+    An observing runner starts with the opening spin. `on_subgoal(k, map)` sees the map at which the
+    k-th subgoal (Stop included) was issued (for --dump-observations)."""
     policy.reset(ctx)
+    if runner.observe:
+        runner.opening_spin()
     history: list[Outcome] = []
     while not runner.done:
         if runner.limits.max_subgoals is not None and len(history) >= runner.limits.max_subgoals:
             runner.end_reason = "max_subgoals"
             break
         sg = policy.next_subgoal(_observation(runner, ctx, history))
+        if on_subgoal is not None and runner.seen is not None:
+            on_subgoal(len(history), runner.snapshot())
         if sg.is_stop:
             runner.end_reason = "stop"
             break
@@ -43,6 +53,11 @@ def _observation(runner: Runner, ctx: EpisodeContext, history: list[Outcome]) ->
 def execute(runner: Runner, sg: Subgoal) -> Outcome:
     """Ground, navigate, interact; a failure at any stage is reported, never raised."""
     start = runner.steps
+    if sg.path is not None:  # the expert's own steps: no grounding, no planning
+        if not runner.walk(sg.path):
+            return Outcome(sg, sg.object_id, False, "navigation interrupted", runner.steps - start)
+        why = runner.step(sg.action, sg.object_id)
+        return Outcome(sg, sg.object_id, why is None, why or "", runner.steps - start)
     oid = sg.object_id or ground(runner, sg)
     if oid is None and runner.seen is not None and not _seen_class(runner, sg.object_class):
         explore(runner, sg.object_class)

@@ -38,7 +38,7 @@ def aggregate(entries: list[dict[str, Any]], n_success: int) -> dict[str, Any]:
                                    "goal_condition_success_rate": done / total if total else 0.0},
         "path_length_weighted_success_rate":
             sum(e["path_len_weighted_success_spl"] for e in entries) / weight if weight else 0.0,
-        "path_length_weighted_goal_condition_rate":
+        "path_length_weighted_goal_condition_success_rate":
             sum(e["path_len_weighted_goal_condition_spl"] for e in entries) / weight if weight else 0.0,
     }
 
@@ -65,5 +65,5 @@ def headline(res: dict[str, Any]) -> dict[str, float]:
     """SR, GC, PLW-SR, PLW-GC of results.all, for printing."""
     a = res["results"]["all"]
     return {"SR": a["success"]["success_rate"], "GC": a["goal_condition_success"]["goal_condition_success_rate"],
-            "PLW_SR": a["path_length_weighted_success_rate"], "PLW_GC": a["path_length_weighted_goal_condition_rate"],
+            "PLW_SR": a["path_length_weighted_success_rate"], "PLW_GC": a["path_length_weighted_goal_condition_success_rate"],
             "episodes": a["success"]["num_evals"]}

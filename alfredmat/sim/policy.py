@@ -16,7 +16,6 @@ import numpy as np
 
 from alfredmat.alfred.geometry import Pose
 from alfredmat.alfred.observe import ObservedMap
-from alfredmat.alfred.trajectory import Trajectory
 from alfredmat.alfred.vocab import STOP
 
 
@@ -31,6 +30,8 @@ class Subgoal:
             instance of `object_class` whose voxel carries the most mass.
         object_id: an exact instance (the expert's); skips grounding.
         pose: an interaction pose to walk to (the expert's); else the world computes one.
+        path: the exact low-level navigation steps to take first (the expert's own, for its replay);
+            else the world plans them.
     """
 
     action: str
@@ -38,6 +39,7 @@ class Subgoal:
     mask: np.ndarray | None = None
     object_id: str | None = None
     pose: Pose | None = None
+    path: tuple[str, ...] | None = None
 
     @property
     def is_stop(self) -> bool:
@@ -61,13 +63,13 @@ class Outcome:
 
 @dataclass(frozen=True)
 class EpisodeContext:
-    """What a policy is told at reset. `traj` carries the plan: only the expert may read it."""
+    """What a policy is told at reset: what an agent in AI2-THOR is given, the instruction. The episode's
+    ids serve only to seed a sampling policy. Nothing of the plan, the task type or the scene's files is
+    here: the expert, which replays the plan, is handed its trajectory when it is built."""
 
     task_id: str
     repeat_idx: int
-    task_type: str
     goal: str
-    traj: Trajectory
 
 
 @dataclass(frozen=True)

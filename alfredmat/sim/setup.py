@@ -3,44 +3,51 @@
 Every expert action in ALFRED succeeded, so the plan is evidence about the initial state that the
 scene files lack: a receptacle the expert takes from or puts into without opening it was open; an
 object it picks up without opening anything cannot have been inside a closed receptacle (when that
-parent was only inferred, it is re-inferred among the other receptacles); a sliced piece's source
-receptacle is where the whole object stood; in a movable-receptacle task
+parent was only inferred, it is re-inferred among the other receptacles); in a movable-receptacle task
 whose plan never picks the object up, the object started inside the movable receptacle it carries; a
 plan that never puts anything into a parent-class receptacle found its object there already.
+
+These corrections change only the state of objects that exist anyway (open or closed, which receptacle
+holds what), never which objects exist: the furniture is the floor plan's inventory, the same in every
+episode of the scene (alfred/inventory.py). The plan's objectIds name pickupables by their rounded
+position; `resolve_id` maps them to the scene's ids.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 
 from alfredmat.alfred.containment import infer_parent
+from alfredmat.alfred.geometry import dead_reckon
 from alfredmat.alfred.layout import Layout
-from alfredmat.alfred.scene import Scene, build_scene
+from alfredmat.alfred.scene import Scene, build_scene, resolve_id, resolve_plan
 from alfredmat.alfred.trajectory import Trajectory, parse_object_id
-from alfredmat.sim.expert import expert_cells
 from alfredmat.sim.state import World, world_from_scene
 
 
-def episode_world(traj: Trajectory, layout: Layout, use_evidence: bool = True) -> World:
-    """The world of one episode: scene objects, plan corrections, reachable = layout ∪ expert's cells."""
-    scene = build_scene(traj, layout, use_evidence=use_evidence)
+def expert_cells(traj: Trajectory) -> frozenset[tuple[int, int]]:
+    """Lattice cells the expert stood on: walkable in THOR by construction (gen/layouts misses some)."""
+    assert traj.init_pose is not None
+    poses = dead_reckon(traj.init_pose, [la.action for la in traj.low])
+    return frozenset((round(p.x / 0.25), round(p.z / 0.25)) for p in poses)
+
+
+def episode_world(traj: Trajectory, layout: Layout, static_ids: Iterable[str] = (), use_evidence: bool = True,
+                  expert_path: bool = False) -> World:
+    """The world of one episode: the floor plan's furniture (`static_ids`, its inventory), the episode's
+    pickupables, the plan's corrections of their initial state. The agent steps on the floor plan's
+    lattice; `expert_path=True` adds the cells of the expert's own route, for the expert's replay only
+    (a model navigating on them would borrow the expert's route)."""
+    scene = build_scene(traj, layout, static_ids, use_evidence=use_evidence)
     if use_evidence:
-        _slice_evidence(scene)
         _carried_contents(traj, scene)
         _already_placed(traj, scene)
-    w = world_from_scene(traj, scene, expert_cells(traj))
+    w = world_from_scene(traj, scene, expert_cells(traj) if expert_path else frozenset())
     if use_evidence:
         _open_used_receptacles(traj, scene, w)
     return w
-
-
-def _slice_evidence(scene: Scene) -> None:
-    """A piece's source receptacle (the plan picks pieces, not the whole) is where the whole object was."""
-    for oid, rec in scene.evidence.items():
-        ref = parse_object_id(oid)
-        whole = oid.rsplit("|", 1)[0]
-        if ref.object_type != ref.parent_type and whole in scene.objects and whole not in scene.evidence:
-            scene.objects[whole].parent = rec
 
 
 def _carried_contents(traj: Trajectory, scene: Scene) -> None:
@@ -52,9 +59,10 @@ def _carried_contents(traj: Trajectory, scene: Scene) -> None:
     if any(target in (p.object_type, p.parent_type) for p in picked):
         return
     carried = next((p for p in picked if p.object_type == mrecep), None)
-    if carried is None or carried.object_id not in scene.objects:
+    carried_id = resolve_id(scene.objects, carried.object_id) if carried is not None else None
+    if carried_id is None:
         return
-    holder = scene.objects[carried.object_id]
+    holder = scene.objects[carried_id]
     inside = scene.of_type(target)
     if inside:
         nearest = min(inside, key=lambda o: float(np.linalg.norm(o.position - holder.position)))
@@ -70,8 +78,8 @@ def _already_placed(traj: Trajectory, scene: Scene) -> None:
     puts = [la.receptacle_id for la in traj.low if la.action == "PutObject" and la.receptacle_id]
     if any(parent_cls in rid for rid in puts):
         return
-    touched = [la.object_id for la in traj.low if la.object_id and la.object_id in scene.objects
-               and scene.objects[la.object_id].object_type == target]
+    ids = [resolve_id(scene.objects, la.object_id) for la in traj.low if la.object_id]
+    touched = [i for i in ids if i in scene.objects and scene.objects[i].object_type == target]
     recs = [o for o in scene.objects.values() if parent_cls in o.object_id and o.receptacle]
     if touched and recs:
         obj = scene.objects[touched[0]]
@@ -80,24 +88,35 @@ def _already_placed(traj: Trajectory, scene: Scene) -> None:
 
 def _open_used_receptacles(traj: Trajectory, scene: Scene, w: World) -> None:
     """Open what the plan uses without opening; re-infer parents the plan shows to be wrong."""
-    opened: set[str] = set()
+    opened: set[str] = set()  # opened (or shown open) at some point so far
+    open_now: set[str] = set()  # and not closed since
+    moved: set[str] = set()  # picked up already: no longer where the set-up put it
+    ids = resolve_plan(w.objects, traj)
     for la in traj.low:
-        if la.action == "OpenObject" and la.object_id:
-            opened.add(la.object_id)
-        elif la.action == "CloseObject" and la.object_id in w.objects and la.object_id not in opened:
-            w.objects[la.object_id].is_open = True
-            opened.add(la.object_id)
-        elif la.action == "PutObject" and la.receptacle_id in w.objects and la.receptacle_id not in opened:
-            rec = w.objects[la.receptacle_id]
+        oid = ids.get(la.object_id or "")
+        rid = ids.get(la.receptacle_id or "")
+        oid = oid if oid in w.objects else None  # a piece does not exist before its slice
+        rid = rid if rid in w.objects else None
+        if la.action == "OpenObject" and oid:
+            opened.add(oid)
+            open_now.add(oid)
+        elif la.action == "CloseObject" and oid:
+            if oid not in opened:
+                w.objects[oid].is_open = True
+                opened.add(oid)
+            open_now.discard(oid)
+        elif la.action == "PutObject" and rid and rid not in opened:
+            rec = w.objects[rid]
             if rec.openable and not rec.is_open:
                 rec.is_open = True
-        elif la.action == "PickupObject" and la.object_id in w.objects:
-            _free_pickup(la.object_id, scene, w, opened)
+        elif la.action == "PickupObject" and oid and oid not in moved:  # later pickups start elsewhere
+            _free_pickup(oid, scene, w, open_now)
+            moved.add(oid)
 
 
-def _free_pickup(oid: str, scene: Scene, w: World, opened: set[str]) -> None:
+def _free_pickup(oid: str, scene: Scene, w: World, open_now: set[str]) -> None:
     parent = w.objects[oid].parent
-    if parent is None or parent in opened or not w.hidden(oid):
+    if parent is None or parent in open_now or not w.hidden(oid):
         return
     if oid in scene.evidence:
         w.objects[parent].is_open = True

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from alfredmat.alfred.geometry import Camera, Pose
 from alfredmat.alfred.scene import Scene
 from alfredmat.alfred.trajectory import Trajectory
@@ -47,13 +49,20 @@ class WorldObject(ClassAffordances):
 
 @dataclass
 class World:
-    """Everything the rules read and change; `reachable` holds lattice cells (round(x/0.25), round(z/0.25))."""
+    """Everything the rules read and change.
+
+    `floor` is the floor plan's walkable lattice as the scene files give it (gen/layouts, plus the start
+    cell joined to it): the floor an agent can see. `reachable` is where the agent may step: the floor,
+    and for a policy that replays the expert's own path, the cells of that path (gen/layouts misses
+    12% of them). Cells are (round(x/0.25), round(z/0.25)).
+    """
 
     scene_num: int
     objects: dict[str, WorldObject]
     pose: Pose
     camera_height: float
     reachable: frozenset[tuple[int, int]]
+    floor: frozenset[tuple[int, int]] = frozenset()
     held: str | None = None
     heated: set[str] = field(default_factory=set)
     cooled: set[str] = field(default_factory=set)
@@ -120,18 +129,36 @@ def cell_of(x: float, z: float) -> tuple[int, int]:
     return round(x / 0.25), round(z / 0.25)
 
 
+def floor_cells(layout_xz: np.ndarray, start: Pose) -> frozenset[tuple[int, int]]:
+    """gen/layouts' lattice and the start cell, joined to it: the agent stands there, yet the layout
+    misses the start cell in 16% of trajectories (3% not even next to it, up to 7 cells away: measured
+    on train + valid). The join is an L-shaped lattice path (x first) to the nearest layout cell."""
+    cells = {cell_of(float(x), float(z)) for x, z in layout_xz}
+    s = cell_of(start.x, start.z)
+    if s in cells or not cells:
+        return frozenset(cells | {s})
+    tx, tz = min(cells, key=lambda c: (abs(c[0] - s[0]) + abs(c[1] - s[1]), c))
+    path = [(x, s[1]) for x in _span(s[0], tx)] + [(tx, z) for z in _span(s[1], tz)]
+    return frozenset(cells | set(path))
+
+
+def _span(a: int, b: int) -> range:
+    return range(a, b + 1) if b >= a else range(a, b - 1, -1)
+
+
 def world_from_scene(traj: Trajectory, scene: Scene, extra_cells: frozenset[tuple[int, int]] = frozenset()) -> World:
     """The world at set-up: scene objects in their (evidenced or inferred) parents, openables closed,
-    lamps as `object_toggles` says, dirtyables dirty in clean tasks."""
+    lamps as `object_toggles` says, dirtyables dirty in clean tasks; `extra_cells` may be stepped on
+    but are not floor the agent sees (the expert's own path, for replaying it)."""
     toggles = dict(traj.object_toggles)
     objects = {oid: WorldObject(oid, so.object_type, tuple(float(v) for v in so.position),  # type: ignore[arg-type]
                                 is_toggled=toggles.get(so.object_type, False),
                                 is_open=so.object_type in STARTS_OPEN,
                                 is_dirty=traj.dirty_and_empty and so.object_type in DIRTYABLE)
                for oid, so in scene.objects.items()}
-    cells = frozenset(cell_of(x, z) for x, z in scene.layout.reachable) | extra_cells
     assert traj.init_pose is not None
-    w = World(traj.scene_num, objects, traj.init_pose, traj.camera_height, cells,
+    floor = floor_cells(scene.layout.reachable, traj.init_pose)
+    w = World(traj.scene_num, objects, traj.init_pose, traj.camera_height, floor | extra_cells, floor,
               planner_poses=dict(scene.layout.openable))
     for oid, so in scene.objects.items():
         if so.parent in objects and not _would_cycle(w, oid, so.parent):
