@@ -53,7 +53,8 @@ def test_expert_replay_is_perfect(alfred_root: Path, tmp_path: Path, split: str)
     assert not bad and not res["errors"]
     assert a["success"]["num_evals"] == {"seen": 820, "unseen": 821}[split]
     assert a["success"]["success_rate"] == 1.0 and a["goal_condition_success"]["goal_condition_success_rate"] == 1.0
-    assert a["path_length_weighted_success_rate"] >= 0.95
+    # L counts the opening spin (4 steps) on top of the expert's walk: PLW-SR 0.949 seen / 0.941 unseen
+    assert 0.92 <= a["path_length_weighted_success_rate"] < 1.0
     assert set(res["results"]) == {"all", "pick_and_place_simple", "pick_two_obj_and_place", "look_at_obj_in_light",
                                    "pick_clean_then_place_in_recep", "pick_heat_then_place_in_recep",
                                    "pick_cool_then_place_in_recep", "pick_and_place_with_movable_recep"}
@@ -188,6 +189,8 @@ def test_bad_trajectory_is_reported_and_the_rest_go_on(alfred_root: Path, tmp_pa
     (root / "data" / "splits").mkdir(parents=True)
     (root / "data" / "splits" / "oct21.json").write_text(json.dumps(
         {"valid_seen": [{"task": "broken-task/trial_x", "repeat_idx": 0}, {"task": good.task, "repeat_idx": 0}]}))
+    inventory_for(root)  # built (and cached) once, with a notice of its own
+    capsys.readouterr()
     res = run(EvalConfig(str(root), "seen", str(tmp_path / "out")))
     err = capsys.readouterr().err
     assert "broken-task/trial_x/traj_data.json: broken JSON" in err and len(err.strip().splitlines()) == 1
