@@ -18,7 +18,9 @@ CACHE = Path(os.environ.get("ALFREDMAT_TEST_CACHE", REPO / ".cache" / "test-data
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """Deterministic, single-threaded numerics in every test process."""
+    """Deterministic, single-threaded numerics in every test process; caches (the static-object
+    inventory) inside the checkout, not in the user's home."""
+    os.environ.setdefault("ALFREDMAT_CACHE", str(REPO / ".cache" / "alfredmat"))
     try:
         import torch
 

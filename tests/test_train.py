@@ -158,8 +158,8 @@ def test_cli_bad_options(tmp_path, synthetic_shards, args: list[str], code: int,
 def test_cli_bad_inputs_are_one_line(tmp_path, synthetic_shards) -> None:
     from alfredmat.model.synthetic import write_synthetic_split
 
-    old = write_synthetic_split(tmp_path / "old", n_trajectories=2, format_version="2.0")
-    cases = [(["--shards", str(old), "--lm", "tiny"], "format 2.0"),
+    old = write_synthetic_split(tmp_path / "old", n_trajectories=2, format_version="1.0")
+    cases = [(["--shards", str(old), "--lm", "tiny"], "format 1.0"),
              (["--shards", str(synthetic_shards)], "--lm tiny"),  # bert-base-uncased is not cached here
              (["--shards", str(synthetic_shards), "--lm", str(tmp_path / "no_lm")], "--lm PATH")]
     for args, needle in cases:

@@ -119,7 +119,8 @@ def write_synthetic_split(directory: Path | str, n_trajectories: int = 12, n_sce
     directory.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     scenes = {s: _scene(rng) for s in range(1, n_scenes + 1)}
-    floors = {s: _reachable(rng) for s in scenes}
+    floor_rng = np.random.default_rng([seed, 1])  # its own stream: the episodes do not depend on it
+    floors = {s: _reachable(floor_rng) for s in scenes}
     trajs, subs, anns = [], [], []
     for i in range(n_trajectories):
         s = int(rng.integers(1, n_scenes + 1))
