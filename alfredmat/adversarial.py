@@ -1,4 +1,4 @@
-"""Adversarial training of the subgoal model: perturbation updates (mat, villa, reference) and the step.
+"""Adversarial training of the subgoal model: perturbation updates (mat, villa, reference, rdrop) and the step.
 
 `adversarial_step(model, batch, cfg)` is a pure function of its inputs apart from accumulating
 parameter gradients (`.grad`); the caller owns the optimiser. Perturbations δ_l, δ_g, δ_s are
@@ -10,10 +10,22 @@ parameter gradients (`.grad`); the caller owns the optimiser. Perturbations δ_l
   episode's (T, 128) block), which for the paper's batch of one episode is exactly its formula.
 * `reference` (the public code): α passes at δ_0 = 0, δ_1, …, δ_{α-1}; each back-propagates
   (CE + λ·KL_mean)/α; KL against the detached first pass; the update of §3.
+* `rdrop` (a control arm, no adversary): the `mat` objective with δ_t = 0, so that its α passes
+  differ only by their independent dropout masks (R-Drop); it isolates the consistency-regularisation
+  part of MAT from the adversarial part.
+
+Step and radius (mat, villa): the paper's unit step δ ← Π_ε(δ + Δ/‖Δ‖_F) by default (`step="literal"`),
+or η·Δ/‖Δ‖_F (`step="scaled"`). The radius of each modality's ε-ball is relative to the clean embedding
+it perturbs, ε_m = r_m · ‖φ_m‖_F per episode (detached), so δ_l, δ_g and δ_s perturb their inputs by
+the same relative amount; an absolute `epsilon` > 0 replaces it for all three.
 
 `impl="fused"` runs the encoders once and only the heads per pass, accumulating gradients on detached
 encoder outputs and back-propagating them through the encoders once at the end; `impl="naive"` re-runs
-the whole model per pass. With dropout off both give the same parameter gradients.
+the whole model per pass. With dropout off both give the same parameter gradients; in train mode they
+are different estimators (naive draws new dropout masks per pass, so its KL also measures dropout
+noise). `reference` and `rdrop` default to naive (the public code's estimator, and the only one under
+which rdrop's passes differ). The δ-dependent head passes always run in fp32, also under bf16 autocast,
+so that rounding does not swamp δ.
 """
 
 from __future__ import annotations
@@ -24,11 +36,13 @@ from dataclasses import asdict, dataclass
 
 import torch
 
+from alfredmat.defaults import DEFAULT_EPSILON_RATIO
 from alfredmat.model.data import Batch
 from alfredmat.model.subgoal import MODALITIES, Outputs, SubgoalModel, episode_mean, task_loss
 
-OPTIMIZERS = ("mat", "villa", "reference")
-IMPLS = ("fused", "naive")
+OPTIMIZERS = ("mat", "villa", "reference", "rdrop")
+IMPLS = ("auto", "fused", "naive")
+STEPS = ("literal", "scaled")
 Deltas = dict[str, torch.Tensor]
 
 
@@ -46,20 +60,24 @@ def parse_perturb(text: str) -> tuple[str, ...]:
 
 @dataclass(frozen=True)
 class AdversarialConfig:
-    """Perturbation settings; defaults are the paper's Table 1 (ε is ours: the paper gives none).
+    """Perturbation settings; defaults are the paper's Table 1, except ε, which the paper does not give.
 
     Attributes:
         perturb: which embeddings get a perturbation (subset of l, g, s, or a string such as "l,g,s" or
             "none"); empty = HLSM baseline.
-        alpha: adversarial updates per step (mat/villa) or passes (reference).
-        optimizer: mat | villa | reference (see module docstring).
-        eta: perturbation step size η.
+        alpha: adversarial updates per step (mat/villa/rdrop) or passes (reference).
+        optimizer: mat | villa | reference | rdrop (see module docstring).
+        eta: perturbation step size η (scales the step only with step="scaled").
         rho1, rho2: first/second moment decay rates (mat).
-        epsilon: radius of the per-episode Frobenius ε-ball (mat, villa).
+        step: literal (the paper: unit step Δ/‖Δ‖_F, projected) | scaled (η·Δ/‖Δ‖_F, projected).
+        epsilon_ratio: ε-ball radius of each modality relative to the Frobenius norm of its clean
+            embedding in the episode (ε_m = r·‖φ_m‖_F); calibrated, docs/results/epsilon/README.md.
+        epsilon_ratio_l, epsilon_ratio_g, epsilon_ratio_s: per-modality ratios (0 = epsilon_ratio).
+        epsilon: an absolute radius for every modality instead of the ratios (0 = use the ratios).
         eps_num: the small constant inside √(v̂ + ε) of the mat update.
         kl_weight: λ of the symmetric KL term.
-        literal_step: use the paper's literal δ + Δ/‖Δ‖_F (unit step, η cancels) instead of η·Δ/‖Δ‖_F.
-        impl: fused (encoders once per step) | naive (whole model per pass).
+        impl: auto (naive for reference and rdrop, fused otherwise) | fused (encoders once per step) |
+            naive (whole model per pass); `implementation` is the resolved one.
     """
 
     perturb: tuple[str, ...] = MODALITIES
@@ -68,24 +86,34 @@ class AdversarialConfig:
     eta: float = 1e-3
     rho1: float = 0.9
     rho2: float = 0.999
-    epsilon: float = 1.0
+    step: str = "literal"
+    epsilon_ratio: float = DEFAULT_EPSILON_RATIO
+    epsilon_ratio_l: float = 0.0
+    epsilon_ratio_g: float = 0.0
+    epsilon_ratio_s: float = 0.0
+    epsilon: float = 0.0
     eps_num: float = 1e-8
     kl_weight: float = 1.5
-    literal_step: bool = False
-    impl: str = "fused"
+    impl: str = "auto"
 
     def __post_init__(self) -> None:
         perturb = parse_perturb(self.perturb) if isinstance(self.perturb, str) else tuple(self.perturb)
         object.__setattr__(self, "perturb", perturb)
         bad = set(self.perturb) - set(MODALITIES)
+        ratios = [self.epsilon_ratio_l, self.epsilon_ratio_g, self.epsilon_ratio_s]
         checks = [
             (not bad, f"perturb has unknown letters {sorted(bad)} (use l, g, s)"),
             (self.alpha >= 1, f"alpha must be >= 1, got {self.alpha}"),
             (self.optimizer in OPTIMIZERS, f"optimizer must be one of {OPTIMIZERS}, got {self.optimizer!r}"),
             (self.impl in IMPLS, f"impl must be one of {IMPLS}, got {self.impl!r}"),
-            (self.eta > 0 and self.epsilon > 0, f"eta and epsilon must be > 0, got {self.eta}, {self.epsilon}"),
+            (self.step in STEPS, f"step must be one of {STEPS}, got {self.step!r}"),
+            (self.eta > 0, f"eta must be > 0, got {self.eta}"),
+            (self.epsilon_ratio > 0, f"epsilon_ratio must be > 0, got {self.epsilon_ratio}"),
+            (min(ratios) >= 0 and self.epsilon >= 0, "per-modality epsilon ratios and epsilon must be >= 0"),
             (0 <= self.rho1 < 1 and 0 <= self.rho2 < 1, f"rho1, rho2 must be in [0, 1), got {self.rho1}, {self.rho2}"),
             (self.kl_weight >= 0 and self.eps_num > 0, "kl_weight must be >= 0 and eps_num > 0"),
+            (not (self.optimizer == "rdrop" and self.impl == "fused"),
+             "optimizer rdrop needs impl naive: fused passes share the dropout masks, so they would be identical"),
         ]
         for ok, message in checks:
             if not ok:
@@ -95,6 +123,23 @@ class AdversarialConfig:
     def enabled(self) -> bool:
         """False for the HLSM baseline (no perturbation)."""
         return bool(self.perturb)
+
+    @property
+    def implementation(self) -> str:
+        """fused | naive: `impl` with auto resolved (naive for reference, the code's estimator, and rdrop)."""
+        if self.impl != "auto":
+            return self.impl
+        return "naive" if self.optimizer in ("reference", "rdrop") else "fused"
+
+    @property
+    def literal_step(self) -> bool:
+        """True for the paper's unit step."""
+        return self.step == "literal"
+
+    def ratio(self, modality: str) -> float:
+        """r_m: the modality's own ratio, or the shared one."""
+        own = getattr(self, f"epsilon_ratio_{modality}")
+        return own if own > 0 else self.epsilon_ratio
 
     def to_dict(self) -> dict:
         """Plain dict (perturb as a list)."""
@@ -110,8 +155,10 @@ def episode_norm(x: torch.Tensor, episode_of: torch.Tensor, num_episodes: int) -
     return sq.sqrt()[episode_of].unsqueeze(-1)
 
 
-def project(delta: torch.Tensor, epsilon: float, episode_of: torch.Tensor, num_episodes: int) -> torch.Tensor:
-    """Π onto the ε-ball, per episode: rescale blocks whose Frobenius norm exceeds ε."""
+def project(delta: torch.Tensor, epsilon: float | torch.Tensor, episode_of: torch.Tensor,
+            num_episodes: int) -> torch.Tensor:
+    """Π onto the ε-ball, per episode: rescale blocks whose Frobenius norm exceeds ε (a number, or an
+    (N, 1) radius per row, equal within an episode)."""
     norm = episode_norm(delta, episode_of, num_episodes)
     return delta * torch.clamp(epsilon / norm.clamp_min(1e-30), max=1.0)
 
@@ -127,8 +174,10 @@ class Moments:
 
 
 def mat_update(delta: torch.Tensor, grad: torch.Tensor, mom: Moments, cfg: AdversarialConfig,
-               episode_of: torch.Tensor, num_episodes: int) -> tuple[torch.Tensor, Moments]:
-    """The paper's MAT update: moments, bias correction, m̂/√(v̂+ε), normalised step, projection."""
+               episode_of: torch.Tensor, num_episodes: int, radius: float | torch.Tensor | None = None
+               ) -> tuple[torch.Tensor, Moments]:
+    """The paper's MAT update: moments, bias correction, m̂/√(v̂+ε), normalised step, projection on
+    the ball of `radius` (default: cfg.epsilon)."""
     t = mom.t + 1
     m = cfg.rho1 * mom.m + (1 - cfg.rho1) * grad
     v = cfg.rho2 * mom.v + (1 - cfg.rho2) * grad.pow(2)
@@ -136,15 +185,18 @@ def mat_update(delta: torch.Tensor, grad: torch.Tensor, mom: Moments, cfg: Adver
     step = cfg.eta * m_hat / torch.sqrt(v_hat + cfg.eps_num)
     direction = step / episode_norm(step, episode_of, num_episodes).clamp_min(1e-30)
     scale = 1.0 if cfg.literal_step else cfg.eta
-    return project(delta + scale * direction, cfg.epsilon, episode_of, num_episodes), Moments(m, v, t)
+    radius = cfg.epsilon if radius is None else radius
+    return project(delta + scale * direction, radius, episode_of, num_episodes), Moments(m, v, t)
 
 
 def villa_update(delta: torch.Tensor, grad: torch.Tensor, cfg: AdversarialConfig,
-                 episode_of: torch.Tensor, num_episodes: int) -> torch.Tensor:
-    """VILLA's update: normalised gradient ascent δ ← Π(δ + η g/‖g‖_F) (unit step with literal_step)."""
+                 episode_of: torch.Tensor, num_episodes: int, radius: float | torch.Tensor | None = None
+                 ) -> torch.Tensor:
+    """VILLA's update: normalised gradient ascent δ ← Π(δ + g/‖g‖_F) (η·g/‖g‖_F with step="scaled")."""
     direction = grad / episode_norm(grad, episode_of, num_episodes).clamp_min(1e-30)
     scale = 1.0 if cfg.literal_step else cfg.eta
-    return project(delta + scale * direction, cfg.epsilon, episode_of, num_episodes)
+    radius = cfg.epsilon if radius is None else radius
+    return project(delta + scale * direction, radius, episode_of, num_episodes)
 
 
 def reference_update(delta: torch.Tensor, grad: torch.Tensor, mom: Moments, cfg: AdversarialConfig
@@ -162,30 +214,52 @@ def reference_update(delta: torch.Tensor, grad: torch.Tensor, mom: Moments, cfg:
     return delta + step, Moments(m, v, t)
 
 
-class Perturbation:
-    """δ for each perturbed modality and its optimiser state; `update` applies the configured rule."""
+def embedding_norms(emb: Deltas, batch: Batch) -> Deltas:
+    """(N, 1) Frobenius norm of each row's episode block of each clean embedding (detached)."""
+    return {k: episode_norm(v.detach().float(), batch.episode_of, batch.num_episodes) for k, v in emb.items()}
 
-    def __init__(self, cfg: AdversarialConfig, hidden: int, batch: Batch) -> None:
-        self.cfg, self.batch = cfg, batch
+
+class Perturbation:
+    """δ for each perturbed modality, its optimiser state and ε-ball; `update` applies the configured rule.
+
+    `norms` are the clean embeddings' per-episode norms (`embedding_norms`): they set the radii
+    ε_m = r_m·‖φ_m‖_F and the logged ratios ‖δ_m‖_F / ‖φ_m‖_F.
+    """
+
+    def __init__(self, cfg: AdversarialConfig, hidden: int, batch: Batch, norms: Deltas) -> None:
+        self.cfg, self.batch, self.norms = cfg, batch, norms
         rows, device = batch.episode_of.shape[0], batch.episode_of.device
         self.deltas = {k: torch.zeros(rows, hidden, device=device) for k in cfg.perturb}
         self.moments = {k: Moments(torch.zeros_like(d), torch.zeros_like(d)) for k, d in self.deltas.items()}
+        self.radius = {k: cfg.epsilon if cfg.epsilon > 0 else cfg.ratio(k) * norms[k] for k in cfg.perturb}
 
     def update(self, grads: Deltas) -> None:
-        """One update of every δ from its gradient."""
+        """One update of every δ from its gradient (rdrop: δ stays 0)."""
         seg, e = self.batch.episode_of, self.batch.num_episodes
         for k in self.cfg.perturb:
             d, g = self.deltas[k], grads[k].float()
             if self.cfg.optimizer == "mat":
-                self.deltas[k], self.moments[k] = mat_update(d, g, self.moments[k], self.cfg, seg, e)
+                self.deltas[k], self.moments[k] = mat_update(d, g, self.moments[k], self.cfg, seg, e, self.radius[k])
             elif self.cfg.optimizer == "villa":
-                self.deltas[k] = villa_update(d, g, self.cfg, seg, e)
-            else:
+                self.deltas[k] = villa_update(d, g, self.cfg, seg, e, self.radius[k])
+            elif self.cfg.optimizer == "reference":
                 self.deltas[k], self.moments[k] = reference_update(d, g, self.moments[k], self.cfg)
 
     def leaves(self) -> Deltas:
         """Fresh leaf copies of the current δ that collect ∇_δ on backward."""
         return {k: d.detach().clone().requires_grad_(True) for k, d in self.deltas.items()}
+
+    def ratios(self) -> dict[str, float]:
+        """delta_ratio_<m>: ‖δ_m‖_F / ‖φ_m‖_F of the current δ, mean over the batch's episodes (0 if unperturbed)."""
+        seg, e = self.batch.episode_of, self.batch.num_episodes
+        out = {}
+        for k in MODALITIES:
+            if k in self.deltas:
+                ratio = episode_norm(self.deltas[k], seg, e) / self.norms[k].clamp_min(1e-30)  # (N, 1), per episode
+                out[f"delta_ratio_{k}"] = episode_mean(ratio[:, 0], self.batch).mean().item()
+            else:
+                out[f"delta_ratio_{k}"] = 0.0
+        return out
 
 
 # --- KL terms ------------------------------------------------------------------------------------------
@@ -213,6 +287,9 @@ def reference_kl(clean: Outputs, adv: Outputs, batch: Batch) -> torch.Tensor:
 
 
 # --- the step ---------------------------------------------------------------------------------------------
+ZERO_RATIOS = {f"delta_ratio_{k}": 0.0 for k in MODALITIES}
+
+
 @dataclass
 class StepResult:
     """Scalar diagnostics of one step (the gradients are in the parameters' .grad)."""
@@ -224,6 +301,10 @@ class StepResult:
     mask: float
     adv: float = 0.0  # mean perturbed CE over the passes
     kl: float = 0.0  # mean KL over the passes
+    adv_gain: float = 0.0  # mean over the perturbed passes of L_at(δ_t) − L_cln (> 0: δ is adversarial)
+    delta_ratio_l: float = 0.0  # ‖δ_m‖_F / ‖φ_m‖_F of the last δ, mean over episodes (0: not perturbed)
+    delta_ratio_g: float = 0.0
+    delta_ratio_s: float = 0.0
     type_acc: float = 0.0  # clean pass: argmax type == ground truth, over steps
     arg_acc: float = 0.0  # clean pass: argmax p(arg | GT type) == ground truth, over steps with an argument
 
@@ -245,53 +326,66 @@ def _accuracies(out: Outputs, batch: Batch) -> tuple[float, float]:
     return type_ok, arg_ok
 
 
-def _result(clean_out: Outputs, clean_terms, batch: Batch, loss: float, adv: list[float],
-            kl: list[float]) -> StepResult:
+def _result(clean_out: Outputs, clean_terms, batch: Batch, loss: float, adv: list[float], kl: list[float],
+            ratios: dict[str, float], gains: list[float]) -> StepResult:
     """Collect floats for logging."""
     mean = lambda xs: sum(xs) / len(xs) if xs else 0.0
+    type_acc, arg_acc = _accuracies(clean_out, batch)
     return StepResult(loss, clean_terms.total.item(), clean_terms.type.mean().item(), clean_terms.arg.mean().item(),
-                      clean_terms.mask.mean().item(), mean(adv), mean(kl), *_accuracies(clean_out, batch))
+                      clean_terms.mask.mean().item(), mean(adv), mean(kl), mean(gains), type_acc=type_acc,
+                      arg_acc=arg_acc, **ratios)
 
 
-def _paper_passes(forward: Callable[[Deltas], Outputs], batch: Batch, cfg: AdversarialConfig,
+Forward = Callable[[Deltas], tuple[Outputs, Deltas]]  # δ → (outputs, the clean embeddings φ of this pass)
+
+
+def _paper_passes(forward: Forward, batch: Batch, cfg: AdversarialConfig,
                   hidden: int) -> tuple[StepResult, Outputs, Outputs, torch.Tensor]:
-    """mat/villa: clean pass, then α updates each followed by a perturbed pass; all backwards done.
+    """mat/villa/rdrop: clean pass, then α updates each followed by a perturbed pass; all backwards done.
 
     Returns the diagnostics, the clean outputs (with graph), their KL-gradient leaves and the clean
     loss: the caller back-propagates L_cln and the accumulated KL gradient through the clean graph in
     one backward (`_push_clean`).
     """
-    pert = Perturbation(cfg, hidden, batch)
-    zero = pert.leaves()
-    clean = forward(zero)
+    ascend = cfg.optimizer != "rdrop"  # rdrop: no adversary, δ stays 0
+    zero = {k: torch.zeros(batch.episode_of.shape[0], hidden, device=batch.episode_of.device,
+                           requires_grad=ascend) for k in cfg.perturb}
+    clean, emb = forward(zero)
+    pert = Perturbation(cfg, hidden, batch, embedding_norms({k: emb[k] for k in cfg.perturb}, batch))
     clean_terms = task_loss(clean, batch)
-    grads = dict(zip(zero, torch.autograd.grad(clean_terms.per_episode.sum(), list(zero.values()),
-                                               retain_graph=True)))  # ∇_δ Σ_episodes CE at δ = 0
+    grads = (dict(zip(zero, torch.autograd.grad(clean_terms.per_episode.sum(), list(zero.values()),
+                                                retain_graph=True))) if ascend else {})  # ∇_δ Σ_e CE at δ = 0
     clean_ref = _detached(clean, requires_grad=True)
     total, adv_log, kl_log = clean_terms.total.item(), [], []
     for t in range(1, cfg.alpha + 1):
-        pert.update(grads)
-        deltas = pert.leaves()
-        adv = forward(deltas)
+        if ascend:
+            pert.update(grads)
+        deltas = pert.leaves() if ascend else {}
+        adv, _ = forward(deltas)
         adv_terms, kl = task_loss(adv, batch), paper_kl(clean_ref, adv, batch)
-        if t < cfg.alpha:
+        if ascend and t < cfg.alpha:
             grads = dict(zip(deltas, torch.autograd.grad(adv_terms.per_episode.sum(), list(deltas.values()),
                                                          retain_graph=True)))
         objective = (adv_terms.total + cfg.kl_weight * kl.mean()) / cfg.alpha
         objective.backward()
         total += objective.item()
         adv_log.append(adv_terms.total.item()), kl_log.append(kl.mean().item())
-    return _result(clean, clean_terms, batch, total, adv_log, kl_log), clean, clean_ref, clean_terms.total
+    gains = [a - clean_terms.total.item() for a in adv_log]
+    ratios = pert.ratios() if ascend else dict(ZERO_RATIOS)
+    return (_result(clean, clean_terms, batch, total, adv_log, kl_log, ratios, gains), clean, clean_ref,
+            clean_terms.total)
 
 
-def _reference_passes(forward: Callable[[Deltas], Outputs], batch: Batch, cfg: AdversarialConfig,
-                      hidden: int) -> StepResult:
+def _reference_passes(forward: Forward, batch: Batch, cfg: AdversarialConfig, hidden: int) -> StepResult:
     """reference: α passes from δ = 0, each back-propagating (CE + λ KL)/α, α−1 updates in between."""
-    pert = Perturbation(cfg, hidden, batch)
-    clean_ref, clean_terms, total, adv_log, kl_log = None, None, 0.0, [], []
+    pert, clean_ref, clean_terms, total, adv_log, kl_log = None, None, None, 0.0, [], []
     for t in range(cfg.alpha):
-        deltas = pert.leaves()
-        out = forward(deltas)
+        deltas = pert.leaves() if pert else {k: torch.zeros(batch.episode_of.shape[0], hidden,
+                                                            device=batch.episode_of.device, requires_grad=True)
+                                             for k in cfg.perturb}
+        out, emb = forward(deltas)
+        if pert is None:
+            pert = Perturbation(cfg, hidden, batch, embedding_norms({k: emb[k] for k in cfg.perturb}, batch))
         terms = task_loss(out, batch)
         if clean_ref is None:
             clean_ref, clean_terms = _detached(out, requires_grad=False), terms
@@ -302,7 +396,8 @@ def _reference_passes(forward: Callable[[Deltas], Outputs], batch: Batch, cfg: A
         adv_log.append(terms.total.item()), kl_log.append(kl.mean().item())
         if t < cfg.alpha - 1:
             pert.update({k: d.grad for k, d in deltas.items()})
-    return _result(clean_ref, clean_terms, batch, total, adv_log, kl_log)
+    gains = [a - adv_log[0] for a in adv_log[1:]]  # the perturbed passes against the first (clean) one
+    return _result(clean_ref, clean_terms, batch, total, adv_log, kl_log, pert.ratios(), gains)
 
 
 def _push_clean(clean: Outputs, clean_ref: Outputs, clean_loss: torch.Tensor) -> None:
@@ -314,15 +409,26 @@ def _push_clean(clean: Outputs, clean_ref: Outputs, clean_loss: torch.Tensor) ->
 
 
 def _autocast(batch: Batch, dtype: torch.dtype | None):
-    """Autocast context for forward passes (bf16 on CUDA), or a no-op."""
+    """Autocast context for the encoders (bf16 on CUDA), or a no-op."""
     if dtype is None:
         return contextlib.nullcontext()
     return torch.autocast(device_type=batch.input_ids.device.type, dtype=dtype)
 
 
+def _fp32(batch: Batch):
+    """Autocast off: the δ-dependent head passes run in fp32 (bf16 rounding of φ + δ would swamp δ)."""
+    return torch.autocast(device_type=batch.input_ids.device.type, enabled=False)
+
+
 def _with_deltas(emb: Deltas, deltas: Deltas) -> Deltas:
     """emb + δ for the perturbed modalities."""
     return {k: v + deltas[k] if k in deltas else v for k, v in emb.items()}
+
+
+def run_heads(model: SubgoalModel, emb: Deltas, batch: Batch, deltas: Deltas | None = None) -> Outputs:
+    """The heads on φ (+ δ), in fp32 whatever the surrounding autocast."""
+    with _fp32(batch):
+        return model.heads(_with_deltas({k: v.float() for k, v in emb.items()}, deltas or {}), batch)
 
 
 def _fused_step(model: SubgoalModel, batch: Batch, cfg: AdversarialConfig, amp: torch.dtype | None) -> StepResult:
@@ -331,9 +437,8 @@ def _fused_step(model: SubgoalModel, batch: Batch, cfg: AdversarialConfig, amp: 
         enc = model.encode(batch)
     leaves = {k: v.detach().float().requires_grad_(True) for k, v in enc.items()}
 
-    def forward(deltas: Deltas) -> Outputs:
-        with _autocast(batch, amp):
-            return model.heads(_with_deltas(leaves, deltas), batch)
+    def forward(deltas: Deltas) -> tuple[Outputs, Deltas]:
+        return run_heads(model, leaves, batch, deltas), leaves
 
     if cfg.optimizer == "reference":
         result = _reference_passes(forward, batch, cfg, model.cfg.hidden)
@@ -347,9 +452,10 @@ def _fused_step(model: SubgoalModel, batch: Batch, cfg: AdversarialConfig, amp: 
 
 def _naive_step(model: SubgoalModel, batch: Batch, cfg: AdversarialConfig, amp: torch.dtype | None) -> StepResult:
     """The whole model, language model included, re-run for every pass (the reference's cost)."""
-    def forward(deltas: Deltas) -> Outputs:
+    def forward(deltas: Deltas) -> tuple[Outputs, Deltas]:
         with _autocast(batch, amp):
-            return model(batch, deltas)
+            emb = model.encode(batch)
+        return run_heads(model, emb, batch, deltas), emb
 
     if cfg.optimizer == "reference":
         return _reference_passes(forward, batch, cfg, model.cfg.hidden)
@@ -359,12 +465,13 @@ def _naive_step(model: SubgoalModel, batch: Batch, cfg: AdversarialConfig, amp: 
 
 
 def clean_step(model: SubgoalModel, batch: Batch, amp: torch.dtype | None = None) -> StepResult:
-    """HLSM baseline: task loss, one backward."""
+    """HLSM baseline: task loss, one backward (the heads in fp32, as in the adversarial passes)."""
     with _autocast(batch, amp):
-        out = model(batch)
+        emb = model.encode(batch)
+    out = run_heads(model, emb, batch)
     terms = task_loss(out, batch)
     terms.total.backward()
-    return _result(out, terms, batch, terms.total.item(), [], [])
+    return _result(out, terms, batch, terms.total.item(), [], [], dict(ZERO_RATIOS), [])
 
 
 def adversarial_step(model: SubgoalModel, batch: Batch, cfg: AdversarialConfig,
@@ -372,4 +479,4 @@ def adversarial_step(model: SubgoalModel, batch: Batch, cfg: AdversarialConfig,
     """Accumulate the gradients of one training step into the parameters' .grad; returns diagnostics."""
     if not cfg.enabled:
         return clean_step(model, batch, amp)
-    return (_fused_step if cfg.impl == "fused" else _naive_step)(model, batch, cfg, amp)
+    return (_fused_step if cfg.implementation == "fused" else _naive_step)(model, batch, cfg, amp)

@@ -42,9 +42,12 @@ PRESETS: dict[str, list[dict]] = {
     ],
     # Fig. 4: α swept for full MAT.
     "paper-alpha": [{"perturb": "l,g,s", "alpha": a, "optimizer": "mat"} for a in (3, 5, 7, 9, 11)],
+    # The calibration of ε_m = r·‖φ_m‖_F (docs/results/epsilon/README.md): r swept for full MAT.
+    "paper-epsilon": [{"perturb": "none", "alpha": 0, "optimizer": "mat"}] + [
+        {"perturb": "l,g,s", "alpha": 7, "optimizer": "mat", "epsilon_ratio": r} for r in (0.01, 0.03, 0.1, 0.3, 1.0)],
 }
 EVAL_SPLITS = ("valid_seen", "valid_unseen")
-STEPS = ("scaled", "literal")  # MAT's step: η × unit direction (default), or the paper's literal unit step
+STEPS = ("literal", "scaled")  # MAT's step: the paper's unit step (default), or η × the unit direction
 
 
 @dataclass(frozen=True)
@@ -55,15 +58,17 @@ class CellSpec:
     alpha: int
     optimizer: str
     seed: int
-    step: str = "scaled"
+    step: str = "literal"
+    epsilon_ratio: float = 0.0  # 0 = train's default
 
     @property
     def name(self) -> str:
         """Directory name: readable and unique within a grid."""
         p = self.perturb.replace(",", "") if self.perturb != "none" else "none"
         head = "hlsm" if self.perturb == "none" else f"{self.optimizer}-{p}-a{self.alpha}"
-        unit = "-unit" if self.step == "literal" and self.perturb != "none" else ""
-        return f"{head}{unit}-s{self.seed}"
+        eta = "-eta" if self.step == "scaled" and self.perturb != "none" else ""
+        ratio = f"-r{self.epsilon_ratio:g}" if self.epsilon_ratio and self.perturb != "none" else ""
+        return f"{head}{eta}{ratio}-s{self.seed}"
 
 
 @dataclass
@@ -80,7 +85,7 @@ class GridConfig:
     eval_args: tuple[str, ...] = ()
     dry_run: bool = False
     show_table: bool = True
-    steps: tuple[str, ...] = ("scaled",)  # crossed with every cell (`--step scaled,literal`)
+    steps: tuple[str, ...] = ("literal",)  # crossed with every cell (`--step literal,scaled`)
 
     def __post_init__(self) -> None:
         if self.jobs < 1:
@@ -97,7 +102,7 @@ class GridConfig:
         for c, step, seed in itertools.product(self.cells, self.steps, self.seeds):
             none = c["perturb"] == "none"
             spec = CellSpec(c["perturb"], 0 if none else int(c["alpha"]), "mat" if none else c["optimizer"], seed,
-                            "scaled" if none else step)
+                            "literal" if none else step, 0.0 if none else float(c.get("epsilon_ratio", 0.0)))
             out.setdefault(spec.name, spec)
         return list(out.values())
 
@@ -131,9 +136,9 @@ def cell_commands(cfg: GridConfig, spec: CellSpec, resume: bool) -> list[list[st
     train = ["alfredmat", "train", "--shards", train_shards(cfg.shards), "--out", run, "--perturb", spec.perturb,
              "--seed", str(spec.seed)]
     if spec.perturb != "none":
-        train += ["--alpha", str(spec.alpha), "--adv-optimizer", spec.optimizer]
-        if spec.step == "literal":
-            train.append("--literal-step")
+        train += ["--alpha", str(spec.alpha), "--adv-optimizer", spec.optimizer, "--step", spec.step]
+        if spec.epsilon_ratio:
+            train += ["--epsilon-ratio", f"{spec.epsilon_ratio:g}"]
     train += list(cfg.train_args) + (["--resume"] if resume else [])
     evals = [["alfredmat", "eval", "--run", run, "--split", s.removeprefix("valid_"), "--alfred-root",
               cfg.alfred_root, *cfg.eval_args] for s in EVAL_SPLITS]

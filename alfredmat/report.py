@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from alfredmat.alfred.vocab import INTERACTIONS, TASK_TYPES
+from alfredmat.defaults import DEFAULT_EPSILON_RATIO
 from alfredmat.util.io import atomic_write_text
 
 SPLITS = ("valid_unseen", "valid_seen")
@@ -36,22 +37,24 @@ class ReportError(ValueError):
 
 @dataclass(frozen=True)
 class Condition:
-    """What distinguishes a table row: the perturbation set, the optimiser, α and the step rule."""
+    """What distinguishes a table row: the perturbation set, the optimiser, α, the step rule and ε's ratio."""
 
     perturb: str
     optimizer: str
     alpha: int
-    step: str = "scaled"  # scaled: η × unit direction; literal: the paper's unit step (`--literal-step`)
+    step: str = "literal"  # literal: the paper's unit step (default); scaled: η × unit direction
+    epsilon: str = ""  # ε of the run when it is not the default ratio ("r=0.03", "abs=1"), else ""
 
     @property
     def label(self) -> str:
         """Row label in the paper's vocabulary."""
         if self.perturb == "none":
             return "HLSM (no perturbation)"
-        opt = {"mat": "MAT", "villa": "VILLA update", "reference": "MAT (reference code)"}.get(self.optimizer,
-                                                                                              self.optimizer)
-        unit = ", unit step" if self.step == "literal" else ""
-        return f"{opt} δ={{{self.perturb}}} α={self.alpha}{unit}"
+        opt = {"mat": "MAT", "villa": "VILLA update", "reference": "MAT (reference code)",
+               "rdrop": "R-Drop control (no adversary)"}.get(self.optimizer, self.optimizer)
+        eta = ", η-scaled step" if self.step == "scaled" else ""
+        eps = f", ε {self.epsilon}" if self.epsilon else ""
+        return f"{opt} δ={{{self.perturb}}} α={self.alpha}{eta}{eps}"
 
 
 @dataclass
@@ -75,6 +78,10 @@ class Run:
     seed: int
     splits: dict[str, SplitOutcome]
     settings: dict[str, str] = field(default_factory=dict)
+    diagnostics: dict[str, float] = field(default_factory=dict)  # MAT's, from metrics.jsonl (`read_diagnostics`)
+
+
+DIAGNOSTICS = ("delta_ratio_l", "delta_ratio_g", "delta_ratio_s", "adv_gain", "kl")
 
 
 # --- reading -------------------------------------------------------------------------------------
@@ -92,7 +99,8 @@ def _find(d: dict, key: str, default=None):
 
 # Settings that name the row or the seed, or that say where things were, not how they were made.
 _NOT_SETTINGS = {"out", "seed", "progress", "data.shards", "data.workers", "adversarial.perturb",
-                 "adversarial.alpha", "adversarial.optimizer", "adversarial.literal_step"}
+                 "adversarial.alpha", "adversarial.optimizer", "adversarial.literal_step", "adversarial.step",
+                 "adversarial.epsilon_ratio", "adversarial.epsilon"}
 _EVAL_SETTINGS = ("policy", "every", "limit", "sample", "max_subgoals", "expert_nav")
 
 
@@ -138,10 +146,12 @@ def read_run(run_dir: str | Path) -> Run:
     except (OSError, tomllib.TOMLDecodeError) as e:
         raise ReportError(f"{cfg_path}: cannot read ({e})") from None
     perturb = _norm_perturb(_find(cfg, "perturb", "none"))
-    optimizer = cfg.get("adversarial", {}).get("optimizer", "mat")
-    literal = perturb != "none" and bool(cfg.get("adversarial", {}).get("literal_step", False))
+    adv = cfg.get("adversarial", {})
+    optimizer = adv.get("optimizer", "mat")
+    step = adv.get("step", "literal" if adv.get("literal_step", False) else "scaled")  # older runs: literal_step
     cond = Condition(perturb, str(optimizer) if perturb != "none" else "-",
-                     int(_find(cfg, "alpha", 0)) if perturb != "none" else 0, "literal" if literal else "scaled")
+                     int(_find(cfg, "alpha", 0)) if perturb != "none" else 0, step if perturb != "none" else "literal",
+                     _epsilon_label(adv) if perturb != "none" else "")
     splits = {}
     for split in SPLITS:
         res = run_dir / "eval" / split / "results.json"
@@ -149,7 +159,35 @@ def read_run(run_dir: str | Path) -> Run:
             splits[split] = _read_results(res)
     if not splits:
         raise ReportError(f"{run_dir}: no eval/<split>/results.json")
-    return Run(str(run_dir), cond, int(_find(cfg, "seed", 0)), splits, _settings(cfg, run_dir))
+    return Run(str(run_dir), cond, int(_find(cfg, "seed", 0)), splits, _settings(cfg, run_dir),
+               read_diagnostics(run_dir / "metrics.jsonl"))
+
+
+def _epsilon_label(adv: dict) -> str:
+    """'' for the default relative ε, else what the run used (runs before the ratio: their absolute ε)."""
+    if "epsilon_ratio" not in adv:
+        return f"abs={adv['epsilon']:g}" if "epsilon" in adv else ""
+    if adv.get("epsilon", 0.0):
+        return f"abs={adv['epsilon']:g}"
+    r = float(adv["epsilon_ratio"])
+    return "" if abs(r - DEFAULT_EPSILON_RATIO) < 1e-12 else f"r={r:g}"
+
+
+def read_diagnostics(path: Path, tail: float = 0.1) -> dict[str, float]:
+    """MAT's diagnostics (DIAGNOSTICS) averaged over the last `tail` fraction of a run's steps; {} without them."""
+    if not path.is_file():
+        return {}
+    rows = []
+    for line in path.read_text().splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue  # a line cut by a crash
+    rows = [r for r in rows if all(k in r for k in DIAGNOSTICS)]
+    if not rows:
+        return {}
+    last = rows[-max(1, int(round(len(rows) * tail))):]
+    return {k: float(np.mean([r[k] for r in last])) for k in DIAGNOSTICS} | {"steps": float(len(rows))}
 
 
 def _read_results(path: Path) -> SplitOutcome:
@@ -283,8 +321,8 @@ class Report:
 
 
 def _sort_key(c: Condition) -> tuple:
-    return (c.perturb != "none", c.step != "scaled", c.perturb != "l,g,s", c.optimizer != "mat", -len(c.perturb), c.perturb,
-            c.alpha)
+    return (c.perturb != "none", c.step != "literal", c.perturb != "l,g,s", c.optimizer != "mat", -len(c.perturb), c.perturb,
+            c.alpha, c.epsilon)
 
 
 def build_report(run_dirs: list[str | Path]) -> Report:
@@ -390,6 +428,7 @@ def render_markdown(rep: Report, settings: bool = True) -> str:
     out.write("\nEpisodes: " + ", ".join(f"{_SPLIT_NAMES[s]} {n}" for s, n in rep.episodes.items()) + "\n")
     if settings:
         out.write(_settings_markdown(rep))
+        out.write(_diagnostics_markdown(rep))
     if rep.skipped:
         out.write("\n**Left out**: " + "; ".join(rep.skipped) + "\n")
     out.write(_f1_markdown(rep))
@@ -406,6 +445,27 @@ def _settings_markdown(rep: Report) -> str:
     if rep.varying:
         out.write("\n**Runs also differ in** (beyond method and seed): " + ", ".join(f"`{k}`" for k in rep.varying)
                   + "; rows may not be comparable.\n")
+    return out.getvalue()
+
+
+def row_diagnostics(row: Row) -> dict[str, float]:
+    """The row's MAT diagnostics: each run's mean over its last 10% of steps, averaged over its seeds."""
+    runs = [r.diagnostics for r in row.runs if r.diagnostics]
+    return {k: float(np.mean([d[k] for d in runs])) for k in DIAGNOSTICS} if runs else {}
+
+
+def _diagnostics_markdown(rep: Report) -> str:
+    """Per row: how much δ perturbed (‖δ_m‖/‖φ_m‖), whether it was adversarial (gain), and the KL."""
+    rows = [(r, row_diagnostics(r)) for r in rep.rows]
+    if not any(d for _, d in rows):
+        return ""
+    out = io.StringIO()
+    out.write("\n<details><summary>MAT diagnostics (metrics.jsonl: mean over each run's last 10% of steps, then "
+              "over seeds)</summary>\n\n| method | δ_l/φ_l | δ_g/φ_g | δ_s/φ_s | adv_gain | kl |\n|---|---|---|---|---|---|\n")
+    for r, d in rows:
+        cells = [f"{d[k]:.3g}" for k in DIAGNOSTICS] if d else ["—"] * len(DIAGNOSTICS)
+        out.write(f"| {r.condition.label} | " + " | ".join(cells) + " |\n")
+    out.write("\n</details>\n")
     return out.getvalue()
 
 

@@ -147,7 +147,8 @@ _SECTIONS = {"data": DataConfig, "lm": LMSettings, "model": ModelConfig, "advers
 def _build(cls: type, data: dict, where: str) -> Any:
     """A (nested) config dataclass from a dict; unknown keys are an error naming them."""
     names = {f.name: f for f in fields(cls)}
-    unknown = sorted(set(data) - set(names))
+    legacy = {"literal_step"} if cls is AdversarialConfig else set()
+    unknown = sorted(set(data) - set(names) - legacy)
     if unknown:
         raise ValueError(f"unknown setting(s) {', '.join(where + k for k in unknown)}")
     kwargs = {}
@@ -156,6 +157,8 @@ def _build(cls: type, data: dict, where: str) -> Any:
         kwargs[k] = _build(sub, v, f"{where}{k}.") if sub and isinstance(v, dict) else v
     if cls is AdversarialConfig and isinstance(kwargs.get("perturb"), list):
         kwargs["perturb"] = tuple(kwargs["perturb"])  # TOML lists; strings ("l,g,s", "none") parse later
+    if cls is AdversarialConfig and "literal_step" in kwargs:  # config.toml of runs before `step` existed
+        kwargs.setdefault("step", "literal" if kwargs.pop("literal_step") else "scaled")
     return cls(**kwargs)
 
 
@@ -529,10 +532,16 @@ def _progress_bar(cfg: TrainConfig, d: Dist, total: int, done: int):
     from alfredmat.util.progress import RateColumn
 
     bar = Progress(TextColumn("train"), BarColumn(), MofNCompleteColumn(), TextColumn("loss {task.fields[loss]}"),
-                   RateColumn("steps"), TimeRemainingColumn(),
+                   TextColumn("{task.fields[adv]}"), RateColumn("steps"), TimeRemainingColumn(),
                    console=Console(stderr=True), disable=not (cfg.progress and d.main), transient=False)
-    task = bar.add_task("train", total=total, completed=done, loss="-")
+    task = bar.add_task("train", total=total, completed=done, loss="-", adv="")
     return bar, task
+
+
+def adversarial_summary(metrics: dict) -> str:
+    """The MAT diagnostics of one step, short enough for the progress bar."""
+    ratios = "/".join(f"{metrics.get(f'delta_ratio_{k}', 0.0):.2g}" for k in "lgs")
+    return f"kl {metrics.get('kl', 0.0):.2g} gain {metrics.get('adv_gain', 0.0):+.2g} δ/φ l/g/s {ratios}"
 
 
 def _run_epoch(state: TrainState, ds: EpisodeDataset, cfg: TrainConfig, d: Dist, log: MetricsLog, bar) -> bool:
@@ -553,7 +562,7 @@ def _run_epoch(state: TrainState, ds: EpisodeDataset, cfg: TrainConfig, d: Dist,
         seconds = time.perf_counter() - start
         log.write({"step": state.step, "epoch": state.epoch, **metrics, "episodes": batch.num_episodes * d.world,
                    "seconds": round(seconds, 4), "steps_per_s": round(1.0 / max(seconds, 1e-9), 3)})
-        bar[0].update(bar[1], advance=1, loss=f"{metrics['loss']:.3f}")
+        bar[0].update(bar[1], advance=1, loss=f"{metrics['loss']:.3f}", adv=adversarial_summary(metrics))
         if cfg.max_steps and state.step >= cfg.max_steps:
             save_checkpoint(state, cfg, d)
             return False

@@ -41,7 +41,7 @@ def _two_updates(rule, cfg: AdversarialConfig, seg=ONE_EPISODE, grads=(G1, G2)) 
 
 
 def test_mat_update_matches_hand_computed_two_steps() -> None:
-    cfg = AdversarialConfig(eta=0.1, rho1=0.9, rho2=0.999, eps_num=1e-8, epsilon=10.0)
+    cfg = AdversarialConfig(eta=0.1, rho1=0.9, rho2=0.999, eps_num=1e-8, epsilon=10.0, step="scaled")
     d1, d2 = _two_updates(mat_update, cfg)
     # Step 1: m̂ = g1, v̂ = g1², Δ ∝ sign(g1) = (1, -1); normalised and scaled by η.
     np.testing.assert_allclose(d1.numpy(), [[0.1 / np.sqrt(2), -0.1 / np.sqrt(2)]], rtol=1e-6)
@@ -55,23 +55,23 @@ def test_mat_update_matches_hand_computed_two_steps() -> None:
 
 
 def test_mat_literal_step_is_unit_and_projected_on_the_episode_ball() -> None:
-    d1, _ = _two_updates(mat_update, AdversarialConfig(eta=0.1, literal_step=True, epsilon=10.0))
+    d1, _ = _two_updates(mat_update, AdversarialConfig(eta=0.1, step="literal", epsilon=10.0))
     assert d1.norm().item() == pytest.approx(1.0, rel=1e-6)  # η cancels in the paper's literal formula
-    d1, d2 = _two_updates(mat_update, AdversarialConfig(eta=0.1, literal_step=True, epsilon=0.5))
+    d1, d2 = _two_updates(mat_update, AdversarialConfig(eta=0.1, step="literal", epsilon=0.5))
     assert d1.norm().item() == pytest.approx(0.5, rel=1e-6) and d2.norm().item() == pytest.approx(0.5, rel=1e-6)
 
 
 def test_norms_and_projection_are_per_episode() -> None:
     seg = torch.tensor([0, 0, 1])
     grads = torch.tensor([[3.0, 0.0], [0.0, 4.0], [1.0, 1.0]])
-    delta = villa_update(torch.zeros(3, 2), grads, AdversarialConfig(eta=1.0, epsilon=10.0), seg, 2)
+    delta = villa_update(torch.zeros(3, 2), grads, AdversarialConfig(eta=1.0, epsilon=10.0, step="scaled"), seg, 2)
     np.testing.assert_allclose(delta.numpy(), [[0.6, 0.0], [0.0, 0.8], [2 ** -0.5, 2 ** -0.5]], rtol=1e-6)
     projected = project(torch.tensor([[3.0, 0.0], [0.0, 4.0], [0.1, 0.0]]), 1.0, seg, 2)
     np.testing.assert_allclose(projected.numpy(), [[0.6, 0.0], [0.0, 0.8], [0.1, 0.0]], rtol=1e-6)
 
 
 def test_villa_update_is_normalised_gradient_ascent() -> None:
-    d1, d2 = _two_updates(villa_update, AdversarialConfig(eta=0.1, epsilon=10.0))
+    d1, d2 = _two_updates(villa_update, AdversarialConfig(eta=0.1, epsilon=10.0, step="scaled"))
     np.testing.assert_allclose(d1.numpy(), [[0.06, -0.08]], rtol=1e-6)
     np.testing.assert_allclose(d2.numpy(), [[0.06 + 0.1 / np.sqrt(5), -0.08 + 0.2 / np.sqrt(5)]], rtol=1e-6)
 
@@ -97,7 +97,8 @@ def test_parse_perturb(text: str, expected: tuple) -> None:
 
 
 @pytest.mark.parametrize("kwargs", [{"alpha": 0}, {"optimizer": "adam"}, {"impl": "fast"}, {"perturb": ("x",)},
-                                    {"rho1": 1.0}, {"epsilon": 0.0}])
+                                    {"rho1": 1.0}, {"epsilon": -1.0}, {"step": "big"},
+                                    {"epsilon_ratio": 0.0}])
 def test_bad_adversarial_config_names_the_field(kwargs: dict) -> None:
     with pytest.raises(ValueError, match=next(iter(kwargs))):
         AdversarialConfig(**kwargs)
@@ -130,7 +131,7 @@ SUBSETS = [s for r in (1, 2, 3) for s in itertools.combinations("lgs", r)]
 @pytest.mark.parametrize("perturb", SUBSETS, ids=["".join(s) for s in SUBSETS])
 def test_fused_equals_naive_gradients(model_and_batch, optimizer: str, perturb: tuple) -> None:
     model, batch = model_and_batch
-    kw = {"perturb": perturb, "optimizer": optimizer, "alpha": 3, "literal_step": True, "epsilon": 0.5}
+    kw = {"perturb": perturb, "optimizer": optimizer, "alpha": 3, "step": "literal", "epsilon_ratio": 0.1}
     fused, loss_f = _grads(model, batch, AdversarialConfig(impl="fused", **kw))
     naive, loss_n = _grads(model, batch, AdversarialConfig(impl="naive", **kw))
     assert fused.norm() > 0
@@ -140,7 +141,7 @@ def test_fused_equals_naive_gradients(model_and_batch, optimizer: str, perturb: 
 
 def test_fused_equals_naive_for_reference_and_paper_defaults(model_and_batch) -> None:
     model, batch = model_and_batch
-    for kw in ({"optimizer": "reference"}, {"optimizer": "mat"}):  # α = 7, η-scaled steps
+    for kw in ({"optimizer": "reference"}, {"optimizer": "mat"}, {"optimizer": "mat", "step": "scaled"}):  # α = 7
         fused, _ = _grads(model, batch, AdversarialConfig(impl="fused", **kw))
         naive, _ = _grads(model, batch, AdversarialConfig(impl="naive", **kw))
         assert ((fused - naive).norm() / naive.norm()).item() <= 1e-4
@@ -150,7 +151,7 @@ def test_perturbation_changes_the_gradient(model_and_batch) -> None:
     """MAT is not the clean step in disguise: the adversarial terms move the gradient."""
     model, batch = model_and_batch
     clean, _ = _grads(model, batch, AdversarialConfig(perturb=()))
-    mat, loss = _grads(model, batch, AdversarialConfig(literal_step=True, epsilon=1.0, alpha=2))
+    mat, loss = _grads(model, batch, AdversarialConfig(alpha=2))
     assert ((mat - 2 * clean).norm() / clean.norm()).item() > 1e-3  # L ≈ 2 L_cln at δ → 0
     assert loss > 0
 
@@ -166,7 +167,8 @@ def test_fused_runs_encoders_once_and_heads_per_pass(model_and_batch, monkeypatc
             return _orig(*a, **k)
         monkeypatch.setattr(model, name, counted)
     for impl, optimizer, encodes, heads in (("fused", "mat", 1, 8), ("naive", "mat", 8, 8),
-                                            ("fused", "reference", 1, 7), ("naive", "reference", 7, 7)):
+                                            ("fused", "reference", 1, 7), ("naive", "reference", 7, 7),
+                                            ("naive", "rdrop", 8, 8)):
         calls.update(encode=0, heads=0)
         _grads(model, batch, AdversarialConfig(alpha=7, impl=impl, optimizer=optimizer))
         assert calls == {"encode": encodes, "heads": heads}, (impl, optimizer)

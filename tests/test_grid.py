@@ -96,10 +96,21 @@ def test_parallel_cells_share_the_cores_out():
 
 
 def test_step_axis_names_cells_and_passes_the_flag(tmp_path):
-    cfg = GridConfig(str(tmp_path), "s", "r", PRESETS["paper-table3"][:2], (0,), steps=("scaled", "literal"))
+    cfg = GridConfig(str(tmp_path), "s", "r", PRESETS["paper-table3"][:2], (0,), steps=("literal", "scaled"))
     names = [s.name for s in cfg.specs()]
-    assert names == ["hlsm-s0", "mat-lgs-a7-s0", "mat-lgs-a7-unit-s0"]  # the baseline has no step
+    assert names == ["hlsm-s0", "mat-lgs-a7-s0", "mat-lgs-a7-eta-s0"]  # the baseline has no step
     train = cell_commands(cfg, cfg.specs()[2], resume=False)[0]
-    assert "--literal-step" in train and "--literal-step" not in cell_commands(cfg, cfg.specs()[1], False)[0]
+    assert train[train.index("--step") + 1] == "scaled"
+    assert cell_commands(cfg, cfg.specs()[1], False)[0][train.index("--step") + 1] == "literal"
+    assert "--step" not in cell_commands(cfg, cfg.specs()[0], False)[0]
     with pytest.raises(ValueError, match="step"):
         GridConfig(str(tmp_path), "s", "r", PRESETS["paper-alpha"], (0,), steps=("unit",))
+
+
+def test_default_step_is_the_paper_unit_step_and_epsilon_preset_names_its_ratios(tmp_path):
+    cfg = GridConfig(str(tmp_path), "s", "r", PRESETS["paper-epsilon"], (0,))
+    specs = cfg.specs()
+    assert {s.step for s in specs} == {"literal"}
+    assert [s.name for s in specs] == ["hlsm-s0"] + [f"mat-lgs-a7-r{r}-s0" for r in ("0.01", "0.03", "0.1", "0.3", "1")]
+    train = cell_commands(cfg, specs[2], resume=False)[0]
+    assert train[train.index("--epsilon-ratio") + 1] == "0.03"

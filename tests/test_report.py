@@ -15,13 +15,13 @@ TYPES = ["pick_and_place_simple", "look_at_obj_in_light"]
 
 
 def make_run(root: Path, name: str, perturb: str, alpha: int, seed: int, successes: list[int],
-             optimizer: str = "mat", lm: str = "tiny", literal: bool = False) -> Path:
+             optimizer: str = "mat", lm: str = "tiny", literal: bool = True) -> Path:
     """A run directory with config.toml and valid_seen/valid_unseen results in ALFRED's layout."""
     d = root / name
     (d / "eval").mkdir(parents=True)
     (d / "config.toml").write_text(
         f'seed = {seed}\nepochs = 1\n[lm]\nname = "{lm}"\n[adversarial]\nperturb = "{perturb}"\nalpha = {alpha}\n'
-        f'optimizer = "{optimizer}"\nliteral_step = {str(literal).lower()}\n[record]\nargv = "train --seed {seed}"\n')  # train's config.toml layout
+        f'optimizer = "{optimizer}"\nstep = "{"literal" if literal else "scaled"}"\n[record]\nargv = "train --seed {seed}"\n')  # train's config.toml layout
     for split in ("valid_seen", "valid_unseen"):
         res = {"successes": [], "failures": [], "per_subgoal_f1": {"PickupObject": 0.5 + 0.1 * seed}}
         for i, ok in enumerate(successes):
@@ -119,11 +119,14 @@ def test_optimizer_settings_and_differences(tmp_path):
 
 def test_literal_step_runs_are_their_own_rows(tmp_path):
     runs = [make_run(tmp_path, "b", "none", 0, 0, [1, 0]), make_run(tmp_path, "m", "l,g,s", 7, 0, [1, 1]),
-            make_run(tmp_path, "u", "l,g,s", 7, 0, [0, 1], literal=True)]
+            make_run(tmp_path, "u", "l,g,s", 7, 0, [0, 1], literal=False)]
     rep = build_report(runs)
     assert [r.condition.label for r in rep.rows] == ["HLSM (no perturbation)", "MAT δ={l,g,s} α=7",
-                                                     "MAT δ={l,g,s} α=7, unit step"]
+                                                     "MAT δ={l,g,s} α=7, η-scaled step"]
     assert rep.varying == []
+    old = runs[2] / "config.toml"  # a run from before `step`: literal_step = false, absolute ε
+    old.write_text(old.read_text().replace('step = "scaled"', "literal_step = false\nepsilon = 1.0"))
+    assert read_run(runs[2]).condition.label == "MAT δ={l,g,s} α=7, η-scaled step, ε abs=1"
 
 
 def test_unfinished_or_broken_runs_are_left_out_and_named(grid, tmp_path):
@@ -170,3 +173,17 @@ def test_a_run_missing_one_split_is_left_out_not_the_split(grid, tmp_path):
     assert rep.skipped == [f"{half}: no eval/valid_unseen/results.json"]
     md = (tmp_path / "out" / "report.md").read_text()
     assert "valid unseen SR" in md and "δ={g,s}" not in md.split("**Left out**")[0]
+
+
+def test_mat_diagnostics_are_the_last_tenth_of_steps_per_row(tmp_path):
+    runs = [make_run(tmp_path, "b", "none", 0, 0, [1, 0]), make_run(tmp_path, "m", "l,g,s", 7, 0, [1, 1])]
+    lines = [{"step": i + 1, "delta_ratio_l": 0.0 if i < 18 else 0.2, "delta_ratio_g": 0.1, "delta_ratio_s": 0.3,
+              "adv_gain": float(i), "kl": 1e-3} for i in range(20)]
+    (runs[1] / "metrics.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines))
+    rep = build_report(runs)
+    assert rep.rows[0].runs[0].diagnostics == {}
+    d = rep.rows[1].runs[0].diagnostics
+    assert d["delta_ratio_l"] == pytest.approx(0.2) and d["adv_gain"] == pytest.approx(18.5)  # steps 19 and 20
+    md = render_markdown(rep)
+    assert "MAT diagnostics" in md and "| MAT δ={l,g,s} α=7 | 0.2 | 0.1 | 0.3 | 18.5 | 0.001 |" in md
+    assert "MAT diagnostics" not in render_markdown(rep, settings=False)

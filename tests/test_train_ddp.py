@@ -18,7 +18,7 @@ from alfredmat.model.language import build_tiny_lm
 from alfredmat.model.synthetic import small_lm_config, small_model_config
 from alfredmat.train import allreduce_gradients, resolve_config, run
 
-ADV = AdversarialConfig(alpha=3, literal_step=True, epsilon=0.5)
+ADV = AdversarialConfig(alpha=3, step="literal")
 GLOBAL_EPISODES = [0, 1, 2, 3]
 
 

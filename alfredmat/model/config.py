@@ -17,8 +17,11 @@ class ModelConfig:
         num_types: subgoal types (7 interactions + Stop).
         num_classes: argument classes, index 0 = none.
         history_layers / history_heads / history_ff: the subgoal-history transformer.
-        dropout: dropout of the history transformer (the heads have none, so adversarial passes agree).
+        dropout: dropout of the history transformer.
         unet_channels: LingUNet width on the way down; unet_up_channels on the way up.
+        unet_lang_channels: output channels of the language-conditioned 1×1 kernels (HLSM: 32 → 16).
+        unet_dropout: LingUNet dropout on its input and bottleneck (HLSM: 0.5; language-independent, so
+            adversarial passes of the fused implementation share the masks).
         bev_channels: mask-head input channels (affordances, past masks, proposal).
         max_text_len: instruction length in tokens after truncation.
         lm_frozen: keep the language model fixed and cache its CLS outputs.
@@ -33,18 +36,22 @@ class ModelConfig:
     dropout: float = 0.1
     unet_channels: int = 32
     unet_up_channels: int = 16
+    unet_lang_channels: int = 16
+    unet_dropout: float = 0.5
     bev_channels: int = NUM_BEV_CHANNELS
     max_text_len: int = 50
     lm_frozen: bool = False
 
     def __post_init__(self) -> None:
-        for name in ("hidden", "history_layers", "history_heads", "unet_channels", "unet_up_channels"):
+        for name in ("hidden", "history_layers", "history_heads", "unet_channels", "unet_up_channels",
+                     "unet_lang_channels"):
             if getattr(self, name) < 1:
                 raise ValueError(f"ModelConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.hidden % self.history_heads:
             raise ValueError(f"ModelConfig.hidden={self.hidden} must be divisible by history_heads={self.history_heads}")
-        if not 0.0 <= self.dropout < 1.0:
-            raise ValueError(f"ModelConfig.dropout must be in [0, 1), got {self.dropout}")
+        for name in ("dropout", "unet_dropout"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise ValueError(f"ModelConfig.{name} must be in [0, 1), got {getattr(self, name)}")
 
     def to_dict(self) -> dict:
         """Plain dict (for checkpoints and config.toml)."""

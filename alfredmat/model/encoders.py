@@ -21,11 +21,28 @@ def sinusoidal_positions(length: int, dim: int) -> torch.Tensor:
     return table
 
 
+class HistoryLayer(nn.Module):
+    """HLSM's transformer layer: h = LN(attention(x)) with no residual around the attention, then
+    LN(h + FF(h)) with a LeakyReLU feed-forward."""
+
+    def __init__(self, d: int, heads: int, ff: int, dropout: float) -> None:
+        super().__init__()
+        self.attn = nn.MultiheadAttention(d, heads, dropout=dropout, batch_first=True)
+        self.ff1, self.ff2 = nn.Linear(d, ff), nn.Linear(ff, d)
+        self.norm1, self.norm2 = nn.LayerNorm(d), nn.LayerNorm(d)
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, x: torch.Tensor, causal: torch.Tensor) -> torch.Tensor:
+        """(E, T, D), (T, T) additive mask → (E, T, D)."""
+        h = self.norm1(self.drop(self.attn(x, x, x, attn_mask=causal, need_weights=False)[0]))
+        return self.norm2(h + self.drop(self.ff2(self.drop(F.leaky_relu(self.ff1(h))))))
+
+
 class HistoryEncoder(nn.Module):
     """Causal 2-layer transformer over [start, g_1, ..., g_{T-1}]; output row k encodes subgoals < k.
 
-    Uses the standard pre-residual layer (the reference omits the residual around attention, a bug we do
-    not reproduce). Each episode is its own sequence, so episodes in a batch never see each other.
+    HLSM's layer (no residual around attention, LeakyReLU feed-forward). Each episode is its own
+    sequence, so episodes in a batch never see each other.
     """
 
     def __init__(self, cfg: ModelConfig, max_len: int = 128) -> None:
@@ -35,18 +52,19 @@ class HistoryEncoder(nn.Module):
         self.arg_proj = nn.Linear(cfg.num_classes, cfg.hidden)
         self.start = nn.Parameter(torch.randn(cfg.hidden) * 0.02)
         self.register_buffer("positions", sinusoidal_positions(max_len, cfg.hidden), persistent=False)
-        layer = nn.TransformerEncoderLayer(cfg.hidden, cfg.history_heads, cfg.history_ff, cfg.dropout,
-                                           batch_first=True)
-        self.layers = nn.TransformerEncoder(layer, cfg.history_layers, enable_nested_tensor=False)
+        self.layers = nn.ModuleList([HistoryLayer(cfg.hidden, cfg.history_heads, cfg.history_ff, cfg.dropout)
+                                     for _ in range(cfg.history_layers)])
 
     def forward(self, hist_types: torch.Tensor, hist_args: torch.Tensor) -> torch.Tensor:
         """(E, T) GT subgoal types/args → (E, T, hidden)."""
         e, t = hist_types.shape
         past = (self.type_proj(F.one_hot(hist_types[:, :-1], self.cfg.num_types).float())
                 + self.arg_proj(F.one_hot(hist_args[:, :-1], self.cfg.num_classes).float()))  # (E, T-1, D)
-        seq = torch.cat([self.start.expand(e, 1, -1), past], dim=1) + self.positions[:t]  # (E, T, D)
-        causal = nn.Transformer.generate_square_subsequent_mask(t, device=seq.device, dtype=seq.dtype)
-        return self.layers(seq, mask=causal, is_causal=True)
+        x = torch.cat([self.start.expand(e, 1, -1), past], dim=1) + self.positions[:t]  # (E, T, D)
+        causal = nn.Transformer.generate_square_subsequent_mask(t, device=x.device, dtype=x.dtype)
+        for layer in self.layers:
+            x = layer(x, causal)
+        return x
 
 
 class StateEncoder(nn.Module):

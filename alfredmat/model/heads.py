@@ -1,7 +1,9 @@
 """The two heads that adversarial passes re-run: the action predictor and the LingUNet mask head.
 
-Neither has dropout, so the fused MAT implementation (heads only per pass) and the naive one (whole
-model per pass) compute the same function.
+Both follow HLSM's layer structure (docs/training.md lists what still differs). The LingUNet's dropout
+sits on its language-independent paths only (the BEV input and the bottleneck of the down path),
+which `features` computes once per step, so the fused MAT implementation shares those masks between
+passes and the heads themselves are deterministic given the features.
 """
 
 from __future__ import annotations
@@ -14,90 +16,105 @@ from alfredmat.model.config import ModelConfig
 
 
 class ActionPredictor(nn.Module):
-    """MLP on [φ_s ‖ φ_l ‖ φ_g]: three LeakyReLU layers, each fed the input again (skip concatenation).
+    """HLSM's chained MLP on x = [φ_s ‖ φ_l ‖ φ_g]: x1 = A(x), x2 = A1(x1), x3 = A2([x1, x2]),
+    logits = B([x1, x2, x3]), LeakyReLU after A, A1, A2.
 
-    Returns type logits and a (types × classes) table of argument logits: row j = logits of p(arg | type j).
+    The raw input (and so δ) enters only the first layer. Returns type logits and a (types × classes)
+    table of argument logits: row j = logits of p(arg | type j).
     """
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
-        d_in, d = 3 * cfg.hidden, cfg.hidden
+        d = cfg.hidden
         self.cfg = cfg
-        self.l1 = nn.Linear(d_in, d)
-        self.l2 = nn.Linear(d_in + d, d)
-        self.l3 = nn.Linear(d_in + d, d)
-        self.out = nn.Linear(d_in + d, cfg.num_types * (1 + cfg.num_classes))
+        self.a = nn.Linear(3 * d, d)
+        self.a1 = nn.Linear(d, d)
+        self.a2 = nn.Linear(2 * d, d)
+        self.b = nn.Linear(3 * d, cfg.num_types * (1 + cfg.num_classes))
 
     def forward(self, phi_s: torch.Tensor, phi_l: torch.Tensor, phi_g: torch.Tensor
                 ) -> tuple[torch.Tensor, torch.Tensor]:
         """(N, D) ×3 → type logits (N, types), argument logits (N, types, classes)."""
         x = torch.cat([phi_s, phi_l, phi_g], dim=-1)  # (N, 3D)
-        h = F.leaky_relu(self.l1(x))
-        h = F.leaky_relu(self.l2(torch.cat([x, h], -1)))
-        h = F.leaky_relu(self.l3(torch.cat([x, h], -1)))
-        out = self.out(torch.cat([x, h], -1))
+        x1 = F.leaky_relu(self.a(x))
+        x2 = F.leaky_relu(self.a1(x1))
+        x3 = F.leaky_relu(self.a2(torch.cat([x1, x2], -1)))
+        out = self.b(torch.cat([x1, x2, x3], -1))
         k = self.cfg.num_types
         return out[:, :k], out[:, k:].view(-1, k, self.cfg.num_classes)
 
 
 class LangKernel(nn.Module):
-    """Per-sample 1×1 convolution whose (C × C) kernel is a linear function of φ_l (LingUNet's filters)."""
+    """Per-sample 1×1 convolution C_in → C_out whose kernel is a linear function of the L2-normalised φ_l."""
 
-    def __init__(self, hidden: int, channels: int) -> None:
+    def __init__(self, hidden: int, c_in: int, c_out: int) -> None:
         super().__init__()
-        self.channels = channels
-        self.proj = nn.Linear(hidden, channels * channels)
+        self.c_in, self.c_out = c_in, c_out
+        self.proj = nn.Linear(hidden, c_in * c_out)
 
     def forward(self, feat: torch.Tensor, phi_l: torch.Tensor) -> torch.Tensor:
-        """(N, C, H, W), (N, D) → (N, C, H, W)."""
-        kernel = self.proj(phi_l).view(-1, self.channels, self.channels)
-        kernel = F.normalize(kernel.flatten(1), dim=1).view_as(kernel)
-        return F.leaky_relu(torch.einsum("nchw,ndc->ndhw", feat, kernel))
+        """(N, C_in, H, W), (N, D) → (N, C_out, H, W)."""
+        kernel = self.proj(F.normalize(phi_l, dim=-1)).view(-1, self.c_out, self.c_in)
+        return torch.einsum("nchw,ndc->ndhw", feat, kernel)
+
+
+class DownBlock(nn.Module):
+    """Two 3×3 convs (the first stride 2), LeakyReLU after each, then InstanceNorm."""
+
+    def __init__(self, c_in: int, c_out: int) -> None:
+        super().__init__()
+        self.conv1 = nn.Conv2d(c_in, c_out, 3, 2, 1)
+        self.conv2 = nn.Conv2d(c_out, c_out, 3, 1, 1)
+        self.norm = nn.InstanceNorm2d(c_out)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(N, C_in, H, W) → (N, C_out, ⌈H/2⌉, ⌈W/2⌉)."""
+        return self.norm(F.leaky_relu(self.conv2(F.leaky_relu(self.conv1(x)))))
 
 
 class LingUNet(nn.Module):
-    """A 3-level U-Net over the 61×61 BEV with language-conditioned skips; → one logit per cell.
+    """A 3-level LingUNet over the 61×61 BEV with language-filtered skips; → one logit per cell.
 
-    Sizes: 61 → 31 → 16 → 8 on the way down (stride-2 3×3 convs), transposed convs back up to 61. Each
-    "conv of a concatenation" is written as a sum of convs over the parts (the same function), which
-    lets the BEV-only parts (the down path and the BEV's share of the output layer) be computed once in
-    `features` and shared by every adversarial pass, and avoids concatenations in the backward pass.
+    Down 61 → 31 → 16 → 8 (two convs per level, InstanceNorm), dropout on the input and on the
+    bottleneck, a φ_l-conditioned 1×1 kernel (32 → 16 channels) on each level's features, transposed
+    convs back up to 61 (InstanceNorm between them) and a 1×1 output conv. Each "conv of a
+    concatenation" in the up path is written as a sum of convs over its parts (the same function),
+    which avoids concatenations in the backward pass.
     """
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
-        c, u = cfg.unet_channels, cfg.unet_up_channels
-        self.down = nn.ModuleList([nn.Conv2d(cfg.bev_channels, c, 3, 2, 1), nn.Conv2d(c, c, 3, 2, 1),
-                                   nn.Conv2d(c, c, 3, 2, 1)])
-        self.kernels = nn.ModuleList([LangKernel(cfg.hidden, c) for _ in range(3)])
-        self.up3 = nn.ConvTranspose2d(c, u, 4, 2, 1)  # 8 → 16
+        c, u, k = cfg.unet_channels, cfg.unet_up_channels, cfg.unet_lang_channels
+        self.down = nn.ModuleList([DownBlock(cfg.bev_channels, c), DownBlock(c, c), DownBlock(c, c)])
+        self.dropout = nn.Dropout(cfg.unet_dropout)
+        self.kernels = nn.ModuleList([LangKernel(cfg.hidden, c, k) for _ in range(3)])
+        self.up3 = nn.ConvTranspose2d(k, u, 4, 2, 1)  # 8 → 16
         self.up2 = nn.ConvTranspose2d(u, u, 3, 2, 1)  # 16 → 31, from the deeper level
-        self.up2_skip = nn.ConvTranspose2d(c, u, 3, 2, 1, bias=False)  # 16 → 31, from the skip
+        self.up2_skip = nn.ConvTranspose2d(k, u, 3, 2, 1, bias=False)  # 16 → 31, from the skip
         self.up1 = nn.ConvTranspose2d(u, u, 3, 2, 1)  # 31 → 61
-        self.up1_skip = nn.ConvTranspose2d(c, u, 3, 2, 1, bias=False)
+        self.up1_skip = nn.ConvTranspose2d(k, u, 3, 2, 1, bias=False)
+        self.norm3, self.norm2 = nn.InstanceNorm2d(u), nn.InstanceNorm2d(u)
         self.out = nn.Conv2d(u, 1, 1)
-        self.out_bev = nn.Conv2d(cfg.bev_channels, 1, 1, bias=False)
         self.to(memory_format=torch.channels_last)  # NHWC: faster convolutions on CPU (oneDNN) and GPU
 
     def features(self, bev: torch.Tensor) -> list[torch.Tensor]:
-        """Everything that depends on the BEV only (so adversarial passes can share it).
-
-        (N, C_in, 61, 61) → [(N, C, 31, 31), (N, C, 16, 16), (N, C, 8, 8), (N, 1, 61, 61)].
-        """
-        bev = bev.contiguous(memory_format=torch.channels_last)
-        feats, x = [], bev
+        """Everything that depends on the BEV only (so adversarial passes can share it, dropout masks
+        included): (N, C_in, 61, 61) → [(N, C, 31, 31), (N, C, 16, 16), (N, C, 8, 8)]."""
+        x = self.dropout(bev.contiguous(memory_format=torch.channels_last))
+        feats = []
         for conv in self.down:
-            x = F.leaky_relu(conv(x))
+            x = conv(x)
             feats.append(x)
-        return feats + [self.out_bev(bev)]
+        feats[-1] = self.dropout(feats[-1])  # the bottleneck
+        return feats
 
     def decode(self, feats: list[torch.Tensor], phi_l: torch.Tensor) -> torch.Tensor:
         """Language-filtered skips and the up path → (N, 61*61) logits of the 2-D argument distribution."""
-        skips = [kern(f, phi_l) for kern, f in zip(self.kernels, feats[:3])]
-        y = F.leaky_relu(self.up3(skips[2]))
-        y = F.leaky_relu(self.up2(y) + self.up2_skip(skips[1]))
+        skips = [kern(f, phi_l) for kern, f in zip(self.kernels, feats)]
+        y = self.norm3(F.leaky_relu(self.up3(skips[2])))
+        y = self.norm2(F.leaky_relu(self.up2(y) + self.up2_skip(skips[1])))
         y = F.leaky_relu(self.up1(y) + self.up1_skip(skips[0]))
-        return (self.out(y) + feats[3]).flatten(1)
+        return self.out(y).flatten(1)
 
     def forward(self, bev: torch.Tensor, phi_l: torch.Tensor) -> torch.Tensor:
         """(N, C_in, 61, 61), (N, D) → (N, 61*61) logits."""

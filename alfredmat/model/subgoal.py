@@ -114,7 +114,7 @@ class SubgoalModel(nn.Module):
     def heads(self, emb: dict[str, torch.Tensor], batch: Batch) -> Outputs:
         """Logits from (possibly perturbed) embeddings; φ_l is also the LingUNet's language context."""
         type_logits, arg_logits = self.action(emb["s"], emb["l"], emb["g"])
-        feats = [emb[f"bev{i}"] for i in range(len(self.mask.down) + 1)]
+        feats = [emb[f"bev{i}"] for i in range(len(self.mask.down))]
         return Outputs(type_logits, arg_logits, self.mask.decode(feats, emb["l"]))
 
     def forward(self, batch: Batch, deltas: dict[str, torch.Tensor] | None = None) -> Outputs:
