@@ -7,6 +7,7 @@ import itertools
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
 from alfredmat.adversarial import (
     AdversarialConfig,
@@ -172,3 +173,25 @@ def test_fused_runs_encoders_once_and_heads_per_pass(model_and_batch, monkeypatc
         calls.update(encode=0, heads=0)
         _grads(model, batch, AdversarialConfig(alpha=7, impl=impl, optimizer=optimizer))
         assert calls == {"encode": encodes, "heads": heads}, (impl, optimizer)
+
+
+@pytest.mark.parametrize("ratio", [0.1, 1e-3])
+@pytest.mark.parametrize("impl", ["fused", "naive"])
+def test_perturbation_survives_bf16_autocast(model_and_batch, ratio: float, impl: str) -> None:
+    """Under CPU bf16 autocast (the CUDA path's simulation) the heads still see δ: the change of the
+    action predictor's first layer between the clean and each perturbed pass is W·δ (cosine ≥ 0.99)."""
+    model, batch = model_and_batch
+    seen: list[tuple[torch.Tensor, torch.Tensor]] = []
+    hook = model.action.a.register_forward_hook(lambda mod, inp, out: seen.append((inp[0].detach(), out.detach())))
+    try:
+        adversarial_step(model, batch, AdversarialConfig(alpha=3, epsilon_ratio=ratio, impl=impl), amp=torch.bfloat16)
+    finally:
+        hook.remove()
+        model.zero_grad(set_to_none=True)
+    (x0, y0), perturbed = seen[0], seen[1:]
+    assert len(perturbed) == 3
+    weight = model.action.a.weight.detach().float()
+    for x, y in perturbed:
+        intended = (x.float() - x0.float()) @ weight.T
+        cos = F.cosine_similarity((y.float() - y0.float()).flatten(), intended.flatten(), dim=0).item()
+        assert cos >= 0.99, cos
