@@ -4,7 +4,9 @@
 
 Times a full training step as `alfredmat train` runs it (zero_grad, the passes, fused Adam step) on one 10-subgoal episode
 with a BERT-base-sized language model (random weights from `BertConfig()` defaults; nothing is
-downloaded), for the clean HLSM step, MAT α=7 with the fused implementation and MAT α=7 naive.
+downloaded), for the clean HLSM step, MAT α=7 with the fused implementation and MAT α=7 naive. In the
+same run, `cpu` times the configuration of the CPU experiments: `--lm tiny` and `--lm minilm` (random
+weights of the same shapes), a batch of 4 episodes of real size, clean and MAT α=7 fused.
 """
 
 from __future__ import annotations
@@ -45,6 +47,9 @@ class BenchTrainConfig:
     alpha: int = 7
     threads: int = 0
     seed: int = 0
+    cpu_episodes: int = 4
+    cpu_steps: int = 7  # subgoal steps per episode: ALFRED train averages 7.3 (the first 630 trajectories)
+    cpu_tokens: int = 16  # task_desc tokens with [CLS]/[SEP]
 
 
 class _IdsTokenizer:
@@ -58,18 +63,46 @@ class _IdsTokenizer:
         return {"input_ids": ids, "attention_mask": torch.ones_like(ids)}
 
 
-def synthetic_batch(cfg: BenchTrainConfig) -> Batch:
-    """One random but well-formed episode of `cfg.steps` subgoals."""
+def synthetic_batch(cfg: BenchTrainConfig, episodes: int = 1, steps: int | None = None, tokens: int | None = None,
+                    vocab: int = BertConfig().vocab_size) -> Batch:
+    """`episodes` random but well-formed episodes of `steps` subgoals (default cfg.steps, cfg.tokens)."""
     rng = np.random.default_rng(cfg.seed)
-    t = cfg.steps
-    target = np.zeros((t, NUM_CELLS), dtype=np.float32)
-    target[np.arange(t), rng.integers(0, NUM_CELLS, size=t)] = 1.0
-    sample = EpisodeSample(
-        text="bench", types=rng.integers(0, NUM_TYPES, size=t), args=rng.integers(1, NUM_CLASSES, size=t),
-        state=(rng.random((t, 2 * NUM_CLASSES)) < 0.1).astype(np.float32),
-        bev=rng.random((t, NUM_BEV_CHANNELS, NUM_CELLS)) < 0.05, mask_target=target,
-        has_mask=np.ones(t, dtype=np.float32))
-    return Collator(_IdsTokenizer(cfg.tokens, BertConfig().vocab_size, rng))([sample])
+    t = steps or cfg.steps
+    samples = []
+    for _ in range(episodes):
+        target = np.zeros((t, NUM_CELLS), dtype=np.float32)
+        target[np.arange(t), rng.integers(0, NUM_CELLS, size=t)] = 1.0
+        samples.append(EpisodeSample(
+            text="bench", types=rng.integers(0, NUM_TYPES, size=t), args=rng.integers(1, NUM_CLASSES, size=t),
+            state=(rng.random((t, 2 * NUM_CLASSES)) < 0.1).astype(np.float32),
+            bev=rng.random((t, NUM_BEV_CHANNELS, NUM_CELLS)) < 0.05, mask_target=target,
+            has_mask=np.ones(t, dtype=np.float32)))
+    return Collator(_IdsTokenizer(tokens or cfg.tokens, vocab, rng))(samples)
+
+
+# The CPU experiments' language models, as shapes (`--lm tiny`: TinyLMConfig; `--lm minilm`: all-MiniLM-L6-v2).
+CPU_LMS = {
+    "tiny": BertConfig(vocab_size=2000, hidden_size=128, num_hidden_layers=2, num_attention_heads=2,
+                       intermediate_size=256, max_position_embeddings=64),
+    "minilm": BertConfig(vocab_size=30522, hidden_size=384, num_hidden_layers=6, num_attention_heads=12,
+                         intermediate_size=1536, max_position_embeddings=512),
+}
+
+
+def run_cpu_configs(cfg: BenchTrainConfig) -> dict:
+    """clean and MAT α=7 fused steps for each CPU language model on a batch of real-sized episodes."""
+    out = {}
+    for name, lm_cfg in CPU_LMS.items():
+        torch.manual_seed(cfg.seed)
+        model = SubgoalModel(ModelConfig(), AutoModel.from_config(lm_cfg)).train()
+        batch = synthetic_batch(cfg, cfg.cpu_episodes, cfg.cpu_steps, cfg.cpu_tokens, lm_cfg.vocab_size)
+        variants = {"clean": AdversarialConfig(perturb=()), "mat_fused": AdversarialConfig(alpha=cfg.alpha)}
+        times = _measure(model, batch, variants, {k: cfg.repeats for k in variants})
+        med = {k: statistics.median(v) for k, v in times.items()}
+        out[name] = {"clean_ms": round(med["clean"], 1), "mat_fused_ms": round(med["mat_fused"], 1),
+                     "fused_over_clean": round(med["mat_fused"] / med["clean"], 3),
+                     "lm_parameters": sum(p.numel() for p in model.lm_parameters())}
+    return {**out, "episodes": cfg.cpu_episodes, "steps_per_episode": cfg.cpu_steps, "tokens": cfg.cpu_tokens}
 
 
 def _timed_step(model: SubgoalModel, batch: Batch, adv: AdversarialConfig, opt: torch.optim.Optimizer) -> float:
@@ -113,4 +146,4 @@ def run(cfg: BenchTrainConfig) -> dict:
             "naive_over_fused": round(med["mat_naive"] / med["mat_fused"], 3),
             "lm_parameters": sum(p.numel() for p in model.lm_parameters()),
             "other_parameters": sum(p.numel() for p in model.other_parameters()),
-            "threads": torch.get_num_threads(), "device": "cpu", "config": asdict(cfg)}
+            "cpu": run_cpu_configs(cfg), "threads": torch.get_num_threads(), "device": "cpu", "config": asdict(cfg)}

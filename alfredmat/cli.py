@@ -148,7 +148,8 @@ def train(
     out: str = typer.Option(..., help="Run directory; must be new or empty unless --resume."),
     shards: str | None = typer.Option(None, help="Training split directory (manifest.json + Parquet shards)."),
     lm: str | None = typer.Option(None, help="Language model: bert-base-uncased (default; local cache only), "
-                                                "tiny (small BERT built offline), or a local PATH."),
+                                                "tiny (small BERT built offline), minilm (pretrained "
+                                                "all-MiniLM-L6-v2, extra alfredmat[minilm]), or a local PATH."),
     lm_frozen: bool | None = typer.Option(None, "--lm-frozen/--lm-trainable", help="Freeze the LM and cache "
                                                                                         "instruction embeddings."),
     perturb: str | None = typer.Option(None, callback=_perturb_option,
@@ -235,7 +236,8 @@ def bench_train(
     naive_repeats: int = typer.Option(2, min=1, help="Timed repetitions of the naive step."),
     threads: int = typer.Option(0, min=0, help="torch CPU threads (0 = torch's default)."),
 ) -> None:
-    """Time one training step (10-subgoal episode, BERT-base-sized random LM): clean, MAT α=7 fused, naive."""
+    """Time one training step (10-subgoal episode, BERT-base-sized random LM): clean, MAT α=7 fused, naive;
+    and the CPU configuration (--lm tiny and --lm minilm, 4 real-sized episodes): clean, MAT α=7 fused."""
     from alfredmat.bench_train import BenchTrainConfig, run
 
     r = run(BenchTrainConfig(repeats=repeats, naive_repeats=naive_repeats, threads=threads))
@@ -244,6 +246,10 @@ def bench_train(
     else:
         typer.echo(f"clean {r['clean_ms']} ms, MAT fused {r['mat_fused_ms']} ms ({r['fused_over_clean']}x clean), "
                    f"MAT naive {r['mat_naive_ms']} ms ({r['naive_over_fused']}x fused), {r['threads']} threads")
+        for lm in ("tiny", "minilm"):
+            c = r["cpu"][lm]
+            typer.echo(f"CPU config --lm {lm}, {r['cpu']['episodes']} episodes: clean {c['clean_ms']} ms, "
+                       f"MAT fused {c['mat_fused_ms']} ms ({c['fused_over_clean']}x clean)")
 
 
 @app.command("eval", epilog="Examples: alfredmat eval --run runs/mat --split unseen --alfred-root ~/alfred | "

@@ -195,3 +195,40 @@ def test_perturbation_survives_bf16_autocast(model_and_batch, ratio: float, impl
         intended = (x.float() - x0.float()) @ weight.T
         cos = F.cosine_similarity((y.float() - y0.float()).flatten(), intended.flatten(), dim=0).item()
         assert cos >= 0.99, cos
+
+
+def test_defaults_perturb_each_embedding_by_the_ratio_and_none_by_nothing(model_and_batch) -> None:
+    model, batch = model_and_batch
+    res = adversarial_step(model, batch, AdversarialConfig())
+    model.zero_grad(set_to_none=True)
+    for k in "lgs":  # unit steps are longer than every radius here, so δ ends on its ε-ball
+        assert getattr(res, f"delta_ratio_{k}") == pytest.approx(0.1, rel=1e-4)
+    assert res.kl >= 1e-4 and res.adv_gain > 0
+    res = adversarial_step(model, batch, AdversarialConfig(perturb="l,s", epsilon_ratio_s=0.3))
+    model.zero_grad(set_to_none=True)
+    assert (res.delta_ratio_l, res.delta_ratio_g) == (pytest.approx(0.1, rel=1e-4), 0.0)
+    assert res.delta_ratio_s == pytest.approx(0.3, rel=1e-4)
+    res = adversarial_step(model, batch, AdversarialConfig(perturb="none"))
+    model.zero_grad(set_to_none=True)
+    assert (res.delta_ratio_l, res.delta_ratio_g, res.delta_ratio_s, res.kl, res.adv_gain) == (0, 0, 0, 0, 0)
+
+
+def test_rdrop_is_dropout_consistency_without_an_adversary(model_and_batch) -> None:
+    model, batch = model_and_batch
+    assert AdversarialConfig(optimizer="rdrop").implementation == "naive"
+    assert AdversarialConfig(optimizer="reference").implementation == "naive"  # the public code's estimator
+    assert AdversarialConfig(optimizer="reference", impl="fused").implementation == "fused"
+    with pytest.raises(ValueError, match="rdrop needs impl naive"):
+        AdversarialConfig(optimizer="rdrop", impl="fused")
+    model.train()
+    try:
+        torch.manual_seed(0)
+        res = adversarial_step(model, batch, AdversarialConfig(optimizer="rdrop", alpha=2))
+    finally:
+        model.eval()
+        model.zero_grad(set_to_none=True)
+    assert (res.delta_ratio_l, res.delta_ratio_g, res.delta_ratio_s) == (0, 0, 0)
+    assert res.kl > 0  # the passes differ by their dropout masks only
+    res = adversarial_step(model, batch, AdversarialConfig(optimizer="rdrop", alpha=2))  # eval: no dropout
+    model.zero_grad(set_to_none=True)
+    assert res.kl == pytest.approx(0.0, abs=1e-10)

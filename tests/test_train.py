@@ -132,6 +132,8 @@ def test_cli_trains_with_a_config_file(tmp_path, synthetic_shards) -> None:
     assert saved["adversarial"]["perturb"] == ["l", "s"] and saved["adversarial"]["optimizer"] == "villa"
     assert saved["model"]["unet_channels"] == 8 and saved["lm"]["tiny"]["hidden"] == 32
     assert len(_metrics(tmp_path / "r")) == 2
+    assert {"kl", "adv_gain", "delta_ratio_l", "delta_ratio_g", "delta_ratio_s"} <= set(_metrics(tmp_path / "r")[0])
+    assert _metrics(tmp_path / "r")[0]["delta_ratio_g"] == 0.0 and _metrics(tmp_path / "r")[0]["delta_ratio_s"] > 0
     res = _cli("--out", str(tmp_path / "r"), "--resume", "--max-steps", "3")  # saved config + one override
     assert res.exit_code == 0, res.output
     assert [m["step"] for m in _metrics(tmp_path / "r")] == [1, 2, 3]
@@ -148,6 +150,9 @@ def test_cli_help_ends_with_examples() -> None:
     (["--perturb", "l,x"], 2, "unknown perturbation"),
     (["--alpha", "0"], 2, "--alpha"),
     (["--adv-optimizer", "adam"], 2, "adv-optimizer"),
+    (["--step", "unit"], 2, "--step"),
+    (["--epsilon-ratio", "0", "--lm", "tiny"], 2, "epsilon_ratio must be > 0"),
+    (["--adv-optimizer", "rdrop", "--adv-impl", "fused", "--lm", "tiny"], 2, "rdrop needs impl naive"),
 ])
 def test_cli_bad_options(tmp_path, synthetic_shards, args: list[str], code: int, needle: str) -> None:
     res = _cli("--out", str(tmp_path / "r"), "--shards", str(synthetic_shards), *args)
@@ -167,3 +172,11 @@ def test_cli_bad_inputs_are_one_line(tmp_path, synthetic_shards) -> None:
         lines = res.output.strip().splitlines()
         assert res.exit_code == 1 and len(lines) == 1 and lines[0].startswith("Error: ") and needle in lines[0]
         assert not (tmp_path / "r").exists()
+
+
+def test_config_of_a_run_before_the_step_setting_still_reads() -> None:
+    from alfredmat.train import config_from_dict
+
+    old = {"adversarial": {"literal_step": True, "epsilon": 1.0}}
+    assert config_from_dict(old).adversarial.step == "literal" and config_from_dict(old).adversarial.epsilon == 1.0
+    assert config_from_dict({"adversarial": {"literal_step": False}}).adversarial.step == "scaled"
