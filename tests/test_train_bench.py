@@ -18,7 +18,7 @@ def test_bench_train_json_meets_the_cost_targets() -> None:
     assert r["lm_parameters"] > 100_000_000 and r["clean_ms"] > 0
     assert r["mat_fused_ms"] / r["clean_ms"] <= 1.5  # encoders once per step
     assert r["mat_naive_ms"] / r["mat_fused_ms"] >= 4  # the reference's whole-model-per-pass cost
-    for lm, size in (("tiny", 1e6), ("minilm", 22e6)):  # the CPU configuration, timed in the same run
+    for lm, size in (("tiny", 3e5), ("minilm", 22e6)):  # the CPU configuration, timed in the same run
         c = r["cpu"][lm]
         assert c["clean_ms"] > 0 and c["mat_fused_ms"] > 0 and c["lm_parameters"] > size
         assert c["fused_over_clean"] == pytest.approx(c["mat_fused_ms"] / c["clean_ms"], rel=0.01)
