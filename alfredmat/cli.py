@@ -167,7 +167,7 @@ def train(
     step: str | None = typer.Option(None, callback=_choice("literal", "scaled"),
                                        help="literal (default): the paper's unit step Δ/‖Δ‖_F | scaled: η·Δ/‖Δ‖_F."),
     epsilon_ratio: float | None = typer.Option(None, help="ε-ball radius relative to the clean embedding's norm, "
-                                                             "ε_m = r·‖φ_m‖_F per episode (default 0.1)."),
+                                                             "ε_m = r·‖φ_m‖_F per episode (default 0.03)."),
     epsilon_ratio_l: float | None = typer.Option(None, help="Ratio for δ_l only (default: --epsilon-ratio)."),
     epsilon_ratio_g: float | None = typer.Option(None, help="Ratio for δ_g only (default: --epsilon-ratio)."),
     epsilon_ratio_s: float | None = typer.Option(None, help="Ratio for δ_s only (default: --epsilon-ratio)."),

@@ -199,14 +199,16 @@ def test_perturbation_survives_bf16_autocast(model_and_batch, ratio: float, impl
 
 def test_defaults_perturb_each_embedding_by_the_ratio_and_none_by_nothing(model_and_batch) -> None:
     model, batch = model_and_batch
+    from alfredmat.defaults import DEFAULT_EPSILON_RATIO as R
+
     res = adversarial_step(model, batch, AdversarialConfig())
     model.zero_grad(set_to_none=True)
     for k in "lgs":  # unit steps are longer than every radius here, so δ ends on its ε-ball
-        assert getattr(res, f"delta_ratio_{k}") == pytest.approx(0.1, rel=1e-4)
-    assert res.kl >= 1e-4 and res.adv_gain > 0
+        assert getattr(res, f"delta_ratio_{k}") == pytest.approx(R, rel=1e-4)
+    assert res.kl > 0 and res.adv_gain > 0
     res = adversarial_step(model, batch, AdversarialConfig(perturb="l,s", epsilon_ratio_s=0.3))
     model.zero_grad(set_to_none=True)
-    assert (res.delta_ratio_l, res.delta_ratio_g) == (pytest.approx(0.1, rel=1e-4), 0.0)
+    assert (res.delta_ratio_l, res.delta_ratio_g) == (pytest.approx(R, rel=1e-4), 0.0)
     assert res.delta_ratio_s == pytest.approx(0.3, rel=1e-4)
     res = adversarial_step(model, batch, AdversarialConfig(perturb="none"))
     model.zero_grad(set_to_none=True)
