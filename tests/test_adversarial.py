@@ -216,7 +216,11 @@ def test_defaults_perturb_each_embedding_by_the_ratio_and_none_by_nothing(model_
 
 
 def test_rdrop_is_dropout_consistency_without_an_adversary(model_and_batch) -> None:
-    model, batch = model_and_batch
+    _, batch = model_and_batch
+    torch.manual_seed(0)
+    lm, _ = build_tiny_lm(["a b"], small_lm_config())
+    model = SubgoalModel(small_model_config(unet_dropout=0.5), lm).eval()  # HLSM's LingUNet dropout
+    model.language = model_and_batch[0].language  # the batch's tokenizer
     assert AdversarialConfig(optimizer="rdrop").implementation == "naive"
     assert AdversarialConfig(optimizer="reference").implementation == "naive"  # the public code's estimator
     assert AdversarialConfig(optimizer="reference", impl="fused").implementation == "fused"

@@ -60,7 +60,7 @@ def test_two_ranks_match_single_process_gradients(tmp_path, synthetic_shards) ->
 def test_torchrun_two_processes_match_single_process(tmp_path, synthetic_shards) -> None:
     """The real entry point under torchrun: same losses as one process on the same global batches."""
     small = tmp_path / "small.toml"
-    small.write_text("[model]\nunet_channels = 8\nunet_up_channels = 8\ndropout = 0.0\n"
+    small.write_text("[model]\nunet_channels = 8\nunet_up_channels = 8\ndropout = 0.0\nunet_dropout = 0.0\n"
                      "[lm.tiny]\nhidden = 32\nlayers = 1\nintermediate = 64\ndropout = 0.0\n")
     args = ["--shards", str(synthetic_shards), "--lm", "tiny", "--batch-size", "2", "--max-steps", "3",
             "--alpha", "2", "--device", "cpu", "--no-progress", "--config", str(small)]

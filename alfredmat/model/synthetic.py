@@ -133,7 +133,8 @@ def write_synthetic_split(directory: Path | str, n_trajectories: int = 12, n_sce
 
 def small_model_config(**overrides) -> ModelConfig:
     """A narrow LingUNet and no dropout: the model size that CPU tests use."""
-    return ModelConfig(**{"unet_channels": 8, "unet_up_channels": 8, "dropout": 0.0, **overrides})
+    return ModelConfig(**{"unet_channels": 8, "unet_up_channels": 8, "dropout": 0.0, "unet_dropout": 0.0,
+                          **overrides})
 
 
 def small_lm_config() -> TinyLMConfig:
