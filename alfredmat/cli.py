@@ -308,8 +308,13 @@ def bench_eval(
                    f"SR {r['SR']:.4f}, GC {r['GC']:.4f}, PLW-SR {r['PLW_SR']:.4f}")
 
 
-@app.command(epilog="Example: alfredmat grid --out runs/table3 --preset paper-table3 --seeds 0,1,2 "
-                    "--shards shards --alfred-root ~/alfred --train-args '--lm tiny --epochs 1' --jobs 2")
+@app.command(epilog="Examples: alfredmat grid --out runs/table3 --preset paper-table3 --seeds 0,1,2 "
+                    "--shards shards --alfred-root ~/alfred --train-args '--lm tiny --epochs 1' --jobs 2 | "
+                    "alfredmat grid --out runs/table3 --preset paper-table3 --seeds 0,1,2 --shards shards "
+                    "--alfred-root ~/alfred --train-args '--device cuda --checkpoint-every 5000' "
+                    "--eval-args '--device cuda' --launcher submitit --slurm-partition gpu --gpus-per-cell 1 "
+                    "--cpus-per-cell 8 --mem-gb 32 --timeout-min 1440 --slurm-option qos=normal "
+                    "(rerun it to see the jobs' states and resubmit failed cells)")
 def grid(
     out: str = typer.Option(..., help="Grid directory; cells go to OUT/cells/<name>/."),
     shards: str = typer.Option(..., help="Shards directory of `alfredmat preprocess`."),
@@ -322,19 +327,50 @@ def grid(
     seeds: str = typer.Option("0", help="Comma-separated seeds."),
     step: str = typer.Option("scaled", help="Comma-separated MAT steps: scaled (η × unit direction), literal "
                                             "(the paper's unit step); crossed with every cell."),
-    jobs: int = typer.Option(1, help="Cells run in parallel; the cores are shared out between them."),
+    jobs: int = typer.Option(1, help="Cells run in parallel; the cores are shared out between them "
+                                     "(--launcher local)."),
     train_args: str = typer.Option("", help="Extra `alfredmat train` options, quoted."),
     eval_args: str = typer.Option("", help="Extra `alfredmat eval` options, quoted."),
     dry_run: bool = typer.Option(False, help="Print every cell's commands and states; run nothing."),
+    launcher: str = typer.Option("local", callback=_choice("local", "submitit"),
+                                 help="local: cells run here, --jobs at a time | submitit: one scheduler job per "
+                                      "cell (needs alfredmat[cluster]); returns once submitted."),
+    cluster: str | None = typer.Option(None, callback=_choice("slurm", "local"),
+                                       help="submitit: slurm (default) | local (jobs as local processes)."),
+    slurm_partition: str | None = typer.Option(None, help="submitit: SLURM partition."),
+    gpus_per_cell: int | None = typer.Option(None, help="submitit: GPUs per cell job (default 1)."),
+    cpus_per_cell: int | None = typer.Option(None, help="submitit: CPU cores per cell job (default 8)."),
+    mem_gb: float | None = typer.Option(None, help="submitit: memory per cell job in GB (default 32)."),
+    timeout_min: int | None = typer.Option(None, help="submitit: time limit per job in minutes (default 1440); "
+                                                      "a cell that hits it is requeued and resumes."),
+    slurm_array_parallelism: int | None = typer.Option(None, help="submitit: cell jobs running at once "
+                                                                  "(default 64)."),
+    slurm_option: list[str] = typer.Option([], help="submitit: KEY=VALUE, a further submitit `slurm_KEY` "
+                                                    "parameter or sbatch flag (e.g. qos=high, account=lab, "
+                                                    "constraint=a100); repeat the option."),
+    wait: bool = typer.Option(False, help="submitit: stay until every job has ended (tests, --cluster local)."),
 ) -> None:
     """Train and evaluate every cell of an ablation grid (perturbation sets x alpha x optimiser x seeds).
 
-    Finished cells are kept on a rerun, half-trained ones resume, failing ones are recorded.
+    Finished cells are kept on a rerun, half-trained ones resume, failing ones are recorded. With
+    --launcher submitit each cell is one job (train, then eval on both folds) that resumes from its own
+    checkpoint when preempted or timed out; a rerun shows the jobs' states (queued / running / finished /
+    failed with the log's last line) and submits only the missing and failed cells.
     """
     import shlex
 
     from alfredmat.grid import PRESETS, GridConfig, cells_from_axes, read_spec, run_grid
 
+    cluster_opts = {"cluster": cluster, "partition": slurm_partition, "gpus_per_cell": gpus_per_cell,
+                    "cpus_per_cell": cpus_per_cell, "mem_gb": mem_gb, "timeout_min": timeout_min,
+                    "array_parallelism": slurm_array_parallelism}
+    if launcher == "local":
+        given = [k for k, v in cluster_opts.items() if v is not None] + (["slurm_option"] if slurm_option else [])
+        given += ["wait"] if wait else []
+        if given:
+            fail(f"--{given[0].replace('_', '-')} is an option of --launcher submitit")
+    elif jobs != 1:
+        fail("--jobs is an option of --launcher local (the scheduler runs the cell jobs)")
     try:
         extra = read_spec(spec) if spec else {}
         cells = list(extra.get("cells", []))
@@ -348,12 +384,40 @@ def grid(
                          jobs, tuple(extra.get("train_args", ())) + tuple(shlex.split(train_args)),
                          tuple(extra.get("eval_args", ())) + tuple(shlex.split(eval_args)), dry_run,
                          steps=extra.get("steps") or tuple(split_list(step)))
+        if launcher == "submitit":
+            _grid_submitit(cfg, cluster_opts, slurm_option, wait)
+            return
         results = run_grid(cfg)
     except ValueError as e:
         fail(str(e))
     failed = [k for k, v in results.items() if v == "failed"]
     typer.echo(f"{len(results) - len(failed)} cells done, {len(failed)} failed" + (f": {', '.join(failed)}" if failed else ""))
     if failed:
+        raise typer.Exit(1)
+
+
+def _grid_submitit(cfg, cluster_opts: dict, slurm_option: list[str], wait: bool) -> None:
+    """`grid --launcher submitit`: submit, print every cell's state; exit 1 if --wait ends with failures."""
+    import subprocess
+
+    try:
+        from alfredmat.launch import SubmititConfig, parse_slurm_options, submit_grid
+    except ModuleNotFoundError as e:
+        if e.name != "submitit":
+            raise
+        fail("--launcher submitit needs submitit: pip install 'alfredmat[cluster]'")
+    scfg = SubmititConfig(**{k: v for k, v in cluster_opts.items() if v is not None},
+                          slurm_options=parse_slurm_options(slurm_option), wait=wait)
+    try:
+        statuses = submit_grid(cfg, scfg, echo=typer.echo)
+    except (subprocess.CalledProcessError, RuntimeError, NameError) as e:  # sbatch refused, no SLURM here
+        fail(f"submission failed: {str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__}", code=1)
+    for st in statuses:
+        typer.echo(f"{st.name}  {st.state}" + (f"  job {st.job_id}" if st.job_id else "")
+                   + (f"  {st.detail}" if st.detail else ""))
+    counts = {k: sum(s.state == k for s in statuses) for k in ("finished", "running", "queued", "failed", "missing")}
+    typer.echo(", ".join(f"{v} {k}" for k, v in counts.items() if v) or "no cells")
+    if wait and counts["failed"]:
         raise typer.Exit(1)
 
 

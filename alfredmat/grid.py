@@ -24,6 +24,7 @@ import sys
 import threading
 import time
 import tomllib
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -157,8 +158,10 @@ def cell_state(cfg: GridConfig, spec: CellSpec) -> str:
     return "partial" if (run / "config.toml").exists() else "pending"
 
 
-def run_cell(cfg: GridConfig, spec: CellSpec, states: dict[str, str]) -> str:
-    """Run one cell's chain of commands; returns the final status."""
+def run_cell(cfg: GridConfig, spec: CellSpec, states: dict[str, str],
+             preexec: Callable[[], None] | None = None) -> str:
+    """Run one cell's chain of commands; returns the final status. `preexec` runs in each command's
+    process before it starts (the submitit launcher uses it to keep the preemption signal away)."""
     run = Path(cfg.out) / "cells" / spec.name
     prior = cell_state(cfg, spec)
     if prior == "done":
@@ -180,7 +183,8 @@ def run_cell(cfg: GridConfig, spec: CellSpec, states: dict[str, str]) -> str:
             fh.write(f"$ {shlex.join(cmd)}\n")
             fh.flush()
             rc = subprocess.run([sys.executable, "-m", "alfredmat", *cmd[1:]], stdout=fh, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL, env=child_env(cfg.jobs)).returncode
+                                stdin=subprocess.DEVNULL, env=child_env(cfg.jobs),
+                                preexec_fn=preexec).returncode
         if rc != 0:
             _record(run, "failed", f"`{shlex.join(cmd)}` exited {rc}; see {log}", time.time() - t0, spec)
             states[spec.name] = "failed"
@@ -214,7 +218,7 @@ def run_grid(cfg: GridConfig) -> dict[str, str]:
     specs = cfg.specs()
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    _record_invocation(out, cfg, specs)
+    record_invocation(out, cfg, specs)
     for spec in specs:
         resume = (out / "cells" / spec.name / "checkpoints" / "last").is_file()
         for cmd in cell_commands(cfg, spec, resume):
@@ -230,14 +234,16 @@ def run_grid(cfg: GridConfig) -> dict[str, str]:
     return results
 
 
-def _record_invocation(out: Path, cfg: GridConfig, specs: list[CellSpec]) -> None:
-    """grid.json: every invocation's config, and the union of their cells (two presets may share a
-    grid directory, and so their common cells, such as the baseline)."""
+def record_invocation(out: Path, cfg: GridConfig, specs: list[CellSpec], launcher: dict | None = None) -> None:
+    """grid.json: every invocation's config (and launcher options), and the union of their cells (two
+    presets may share a grid directory, and so their common cells, such as the baseline); other keys
+    (the submitit launcher's "jobs") are kept."""
     path = out / "grid.json"
     prior = json.loads(path.read_text()) if path.is_file() else {}
-    runs = prior.get("invocations", [prior["config"]] if "config" in prior else [])
-    cells = list(dict.fromkeys([*prior.get("cells", []), *(s.name for s in specs)]))
-    atomic_write_text(path, json.dumps({"invocations": [*runs, asdict(cfg)], "cells": cells},
+    runs = prior.pop("invocations", [prior.pop("config")] if "config" in prior else [])
+    cells = list(dict.fromkeys([*prior.pop("cells", []), *(s.name for s in specs)]))
+    this = {**asdict(cfg), **({"launcher": launcher} if launcher else {})}
+    atomic_write_text(path, json.dumps({"invocations": [*runs, this], "cells": cells, **prior},
                                        indent=1, default=list) + "\n")
 
 
@@ -254,7 +260,7 @@ class _live_table:
         t = Table(title="alfredmat grid")
         t.add_column("cell")
         t.add_column("state")
-        colours = {"done": "green", "failed": "red", "training": "yellow"}
+        colours = {"done": "green", "finished": "green", "failed": "red", "training": "yellow", "running": "yellow"}
         for name, st in self.states.items():
             t.add_row(name, f"[{colours.get(st.split(' ')[0], 'white')}]{st}")
         return t
