@@ -252,11 +252,16 @@ def submit_grid(cfg: GridConfig, scfg: SubmititConfig, echo=print) -> list[CellS
         return before
     submitted = []
     if todo:
+        for spec, st in zip(specs, before):
+            if st.state == "failed":
+                echo(f"resubmitting {spec.name} (failed: {st.detail or 'no log'})")
         ex = make_executor(out / "submitit", scfg)
         submitted = ex.submit_array([CellJob(cfg, s) for s in todo])
         for spec, job in zip(todo, submitted):
+            prior = jobs.get(spec.name, {})
+            earlier = [*prior.get("earlier_jobs", []), *([prior["job_id"]] if prior else [])]
             jobs[spec.name] = {"job_id": str(job.job_id), "cluster": scfg.cluster, "folder": str(out / "submitit"),
-                               "submitted_at": round(time.time(), 1)}
+                               "submitted_at": round(time.time(), 1), "earlier_jobs": earlier}
             echo(f"submitted {spec.name}: job {job.job_id}")
     statuses = grid_status(cfg, specs, jobs)
     _write_jobs(out, jobs, statuses)
