@@ -7,7 +7,6 @@ import math
 import os
 from pathlib import Path
 
-import orjson
 import pytest
 from typer.testing import CliRunner
 
@@ -191,7 +190,7 @@ def test_bad_trajectory_is_reported_and_the_rest_go_on(alfred_root: Path, tmp_pa
     err = capsys.readouterr().err
     assert "broken-task/trial_x/traj_data.json: broken JSON" in err and len(err.strip().splitlines()) == 1
     assert res["results"]["all"]["success"]["num_evals"] == 1 and len(res["errors"]) == 1
-    recs = [orjson.loads(x) for x in (tmp_path / "out" / "episodes.jsonl").read_bytes().splitlines()]
+    recs = [json.loads(x) for x in (tmp_path / "out" / "episodes.jsonl").read_bytes().splitlines()]
     assert [bool(r.get("error")) for r in recs] == [True, False]
 
 

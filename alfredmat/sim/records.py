@@ -12,7 +12,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import orjson
 import tomli_w
 
 
@@ -54,8 +53,8 @@ class RunDir:
             return []
         out = []
         for line in f.read_bytes().splitlines():
-            with contextlib.suppress(orjson.JSONDecodeError):
-                out.append(orjson.loads(line))
+            with contextlib.suppress(json.JSONDecodeError, UnicodeDecodeError):
+                out.append(json.loads(line))
         return out
 
     @contextlib.contextmanager
@@ -63,7 +62,7 @@ class RunDir:
         """A function that appends one record as a line and flushes it."""
         with open(self.path / "episodes.jsonl", "ab") as f:
             def append(rec: dict[str, Any]) -> None:
-                f.write(orjson.dumps(rec) + b"\n")
+                f.write(json.dumps(rec, separators=(",", ":"), ensure_ascii=False, allow_nan=False).encode() + b"\n")
                 f.flush()
             yield append
 
@@ -72,7 +71,7 @@ class RunDir:
         """Write JSON atomically (temporary name, then rename)."""
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp")
-        tmp.write_bytes(orjson.dumps(obj, option=orjson.OPT_INDENT_2))
+        tmp.write_text(json.dumps(obj, indent=2, ensure_ascii=False, allow_nan=False), encoding="utf-8")
         os.replace(tmp, path)
 
 
