@@ -12,7 +12,7 @@ install:
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q $(TORCH_SPEC)
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -e '.[test,dev,cluster]'
 	@echo "installed: $(VENV)/bin/alfredmat"
 
 test:

@@ -6,10 +6,10 @@ A cell is one (perturbation set, α, optimiser, seed). Its directory is an ordin
 (`alfredmat train --out`), evaluated on valid_seen and valid_unseen (`alfredmat eval --run`), so
 `alfredmat report GRID/cells/*` reads it like any run. Each cell is a chain of separate
 `alfredmat` processes whose command lines are printed (and saved in GRID/commands/<cell>.sh, their
-output in GRID/logs/<cell>.log) so
-that they can be handed to a cluster scheduler instead. A finished cell is skipped on a rerun, a
-half-trained one resumes from its checkpoint (`train --resume`), and a failing cell is recorded in
-its `cell.json` while the others go on.
+output in GRID/logs/<cell>.log). Here the cells run in local processes, `--jobs` at a time;
+`alfredmat.launch` (`--launcher submitit`) runs the same `run_cell` as one scheduler job per cell. A
+finished cell is skipped on a rerun, a half-trained one resumes from its checkpoint (`train --resume`),
+and a failing cell is recorded in its `cell.json` while the others go on.
 """
 
 from __future__ import annotations
