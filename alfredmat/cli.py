@@ -320,7 +320,7 @@ def grid(
     shards: str = typer.Option(..., help="Shards directory of `alfredmat preprocess`."),
     alfred_root: str = typer.Option(..., help="ALFRED root, for the evaluations."),
     preset: str | None = typer.Option(None, help="paper-table3 or paper-alpha."),
-    spec: str | None = typer.Option(None, help="A grid spec TOML ([grid], [train] args, [eval] args)."),
+    spec: str | None = typer.Option(None, help="A grid spec TOML (\\[grid], \\[train] args, \\[eval] args)."),
     perturb: list[str] = typer.Option([], help="A perturbation set (l,g,s subset or none); repeat the option."),
     alpha: str = typer.Option("7", help="Comma-separated alphas."),
     adv_optimizer: str = typer.Option("mat", help="Comma-separated optimisers: mat, villa, reference."),
@@ -415,7 +415,8 @@ def _grid_submitit(cfg, cluster_opts: dict, slurm_option: list[str], wait: bool)
     for st in statuses:
         typer.echo(f"{st.name}  {st.state}" + (f"  job {st.job_id}" if st.job_id else "")
                    + (f"  {st.detail}" if st.detail else ""))
-    counts = {k: sum(s.state == k for s in statuses) for k in ("finished", "running", "queued", "failed", "missing")}
+    counts = {k: sum(s.state == k for s in statuses)
+              for k in ("finished", "running", "queued", "failed", "unknown", "missing")}
     typer.echo(", ".join(f"{v} {k}" for k, v in counts.items() if v) or "no cells")
     if wait and counts["failed"]:
         raise typer.Exit(1)

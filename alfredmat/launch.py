@@ -33,7 +33,7 @@ from alfredmat.util.io import atomic_write_text
 
 CLUSTERS = ("slurm", "local")
 MAX_TIMEOUTS = 20  # time-limit requeues per cell: enough for a 126k-step cell in 24 h slices
-UNKNOWN_GRACE_S = 600  # sacct may not list a job for a while after sbatch; after that "unknown" means gone
+UNKNOWN_GRACE_S = 600  # sacct may not list a job for a while after sbatch; past that it is shown as unknown
 _QUEUED = {"PENDING", "REQUEUED", "REQUEUE_FED", "REQUEUE_HOLD", "CONFIGURING", "SUSPENDED", "RESIZING"}
 _RUNNING = {"RUNNING", "COMPLETING", "STAGE_OUT", "SIGNALING"}
 
@@ -51,7 +51,7 @@ class SubmititConfig:
     array_parallelism: int = 64
     slurm_options: tuple[tuple[str, str], ...] = ()  # extra `slurm_*` parameters / sbatch flags
     wait: bool = False  # block until every job has ended (tests, `--cluster local`)
-    poll_s: float = 1.0
+    poll_s: float | None = None  # between state checks with `wait` (default 1 s local, 60 s on SLURM)
 
     def __post_init__(self) -> None:
         if self.cluster not in CLUSTERS:
@@ -119,7 +119,7 @@ class CellStatus:
     """A cell's state as `alfredmat grid` shows it."""
 
     name: str
-    state: str  # missing | queued | running | finished | failed
+    state: str  # missing | queued | running | finished | failed | unknown (not listed by the scheduler)
     job_id: str = ""
     detail: str = ""  # for a failed cell: the last line of its log
 
@@ -184,8 +184,12 @@ def cell_status(cfg: GridConfig, spec: CellSpec, rec: dict | None, scheduler: di
         return CellStatus(name, "queued", jid)
     if state in _RUNNING:
         return CellStatus(name, "running", jid)
-    if state in ("UNKNOWN", "READY") and (now or time.time()) - rec.get("submitted_at", 0) < UNKNOWN_GRACE_S:
-        return CellStatus(name, "queued", jid)  # just submitted: not in sacct yet
+    if state in ("UNKNOWN", "READY"):
+        if (now or time.time()) - rec.get("submitted_at", 0) < UNKNOWN_GRACE_S:
+            return CellStatus(name, "queued", jid)  # just submitted: not in sacct yet
+        # not resubmitted: a job that may still run must not get a twin writing the same cell
+        return CellStatus(name, "unknown", jid, f"the scheduler does not list job {jid}; delete the cell's entry "
+                                                f"from grid.json's \"jobs\" to resubmit it")
     if state not in ("ENDED", "COMPLETED"):
         failed.detail = f"{state}: {failed.detail}"
     return failed
@@ -277,7 +281,7 @@ def _wait(cfg: GridConfig, specs: list[CellSpec], jobs: dict[str, dict], submitt
     view = {s.name: s.state for s in statuses}
     with _live_table(view, sys.stderr.isatty()):
         while any(s.state in ("queued", "running") for s in statuses):
-            time.sleep(scfg.poll_s)
+            time.sleep(scfg.poll_s or (1.0 if scfg.cluster == "local" else 60.0))
             for job in submitted:
                 job.done()  # reaps a finished local controller, so that it does not linger as a zombie
             statuses = grid_status(cfg, specs, jobs)

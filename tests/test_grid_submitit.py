@@ -229,12 +229,13 @@ def test_executor_parameters_and_unknown_jobs():
         SubmititConfig(cluster="pbs")
     with pytest.raises(ValueError, match="timeout-min"):
         SubmititConfig(timeout_min=0)
-    # a job the scheduler has never heard of: queued just after sbatch, failed (resubmitted) later
+    # a job the scheduler does not list: queued just after sbatch, unknown later
     from alfredmat.grid import CellSpec
 
     cfg = GridConfig("/nonexistent-grid", "s", "r", CELLS, (0,))
     rec = {"job_id": "77", "cluster": "slurm", "folder": "/nonexistent-grid/submitit", "submitted_at": 1000.0}
     spec = CellSpec("none", 0, "mat", 0)
     assert cell_status(cfg, spec, rec, {}, now=1010.0).state == "queued"
-    assert cell_status(cfg, spec, rec, {}, now=5000.0).state == "failed"
+    assert cell_status(cfg, spec, rec, {}, now=5000.0).state == "unknown"  # not resubmitted: it may still run
+    assert cell_status(cfg, spec, rec, {"77": "CANCELLED"}, now=5000.0).state == "failed"
     assert cell_status(cfg, spec, None, {}).state == "missing"
