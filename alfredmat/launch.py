@@ -99,7 +99,7 @@ class CellJob(submitit.helpers.Checkpointable):
         self.cfg, self.spec = cfg, spec
 
     def __call__(self) -> str:
-        return run_cell(self.cfg, self.spec, {}, preexec=_ignore_preemption_signal)
+        return run_cell(self.cfg, self.spec, {}, preexec=_child_setup)
 
     def checkpoint(self) -> DelayedSubmission:
         """Requeue the same callable: its state is on disk (the training checkpoint, episodes.jsonl),
@@ -107,10 +107,16 @@ class CellJob(submitit.helpers.Checkpointable):
         return DelayedSubmission(CellJob(self.cfg, self.spec))
 
 
-def _ignore_preemption_signal() -> None:
-    """In the cell's commands: SLURM signals every process of the job step, and a `train` killed by
-    the signal would read as a failed cell; the job's own handler checkpoints, requeues and ends them."""
+def _child_setup() -> None:
+    """In each of the cell's commands, before it starts. SLURM signals every process of the job step,
+    and a `train` killed by the signal would read as a failed cell: ignore it, the job's own handler
+    checkpoints, requeues and ends the command. And the command dies with its job (Linux): a job killed
+    outright must not leave a `train` behind that writes the cell while its resubmitted twin does."""
     signal.signal(JobEnvironment._usr_sig(), signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
 
 
 # --- states --------------------------------------------------------------------------------------

@@ -101,6 +101,20 @@ def _children(pid: int) -> list[int]:
     return out
 
 
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _gone(pid: int, seconds: float = 60) -> None:
+    deadline = time.time() + seconds
+    while _alive(pid):
+        assert time.time() < deadline, f"process {pid} outlived its job"
+        time.sleep(0.02)
+
+
 def _wait_for(path: Path, seconds: float = 300) -> None:
     deadline = time.time() + seconds
     while not path.exists():
@@ -109,7 +123,7 @@ def _wait_for(path: Path, seconds: float = 300) -> None:
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="finds the job's process through /proc")
-def test_preempted_cell_is_requeued_and_continues(both_launchers, tiny_alfred, tmp_path):
+def test_preempted_or_killed_cell_continues(both_launchers, tiny_alfred, tmp_path):
     from alfredmat.report import build_report
 
     out = tmp_path / "g"
@@ -128,11 +142,20 @@ def test_preempted_cell_is_requeued_and_continues(both_launchers, tiny_alfred, t
     (task,) = _children(int(job_id))  # the controller's one task: the job's own Python process
     assert not (run / "checkpoints" / "step_00000030").exists(), "training ended before the signal"
     os.kill(task, signal.SIGUSR2)  # what SLURM sends before a preemption or the time limit
-    done = submit_grid(cfg, LOCAL, echo=lambda m: None)
-    assert [(s.state, s.job_id) for s in done] == [("finished", job_id)]  # requeued, not resubmitted
+    # requeued by submitit: the same job trains on from that checkpoint; then killed outright mid-training
+    later = run / "checkpoints" / "step_00000018" / "checkpoint.pt"
+    _wait_for(later)
+    (task,) = _children(int(job_id))
+    (trainer,) = _children(task)
+    assert not (run / "checkpoints" / "step_00000030").exists(), "training ended before the kill"
+    os.kill(task, signal.SIGKILL)
+    _gone(trainer)  # the cell's `train` dies with its job: no orphan writing the cell
+    killed = submit_grid(cfg, LOCAL, echo=lambda m: None)  # shows the failed cell, resubmits it, waits
+    assert [s.state for s in killed] == ["finished"] and killed[0].job_id != job_id
+    assert json.loads((out / "grid.json").read_text())["jobs"]["mat-lgs-a1-s0"]["earlier_jobs"] == [job_id]
     log = (out / "logs" / "mat-lgs-a1-s0.log").read_text()
     trains = [ln for ln in log.splitlines() if ln.startswith("$ alfredmat train")]
-    assert len(trains) == 2 and trains[1].endswith("--resume") and not trains[0].endswith("--resume")
+    assert len(trains) == 3 and not trains[0].endswith("--resume") and all(t.endswith("--resume") for t in trains[1:])
     assert "preempted" in (out / "submitit" / f"{job_id}_0_log.err").read_text()
     steps = [json.loads(ln)["step"] for ln in (run / "metrics.jsonl").open()]
     assert steps == list(range(1, 31))  # every step once: continued, not restarted
