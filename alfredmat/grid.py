@@ -161,7 +161,8 @@ def cell_state(cfg: GridConfig, spec: CellSpec) -> str:
 def run_cell(cfg: GridConfig, spec: CellSpec, states: dict[str, str],
              preexec: Callable[[], None] | None = None) -> str:
     """Run one cell's chain of commands; returns the final status. `preexec` runs in each command's
-    process before it starts (the submitit launcher uses it to keep the preemption signal away)."""
+    process before it starts (the submitit launcher keeps the preemption signal away from the commands
+    and ties their lives to the job's)."""
     run = Path(cfg.out) / "cells" / spec.name
     prior = cell_state(cfg, spec)
     if prior == "done":

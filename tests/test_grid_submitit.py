@@ -150,6 +150,7 @@ def test_preempted_or_killed_cell_continues(both_launchers, tiny_alfred, tmp_pat
     assert not (run / "checkpoints" / "step_00000030").exists(), "training ended before the kill"
     os.kill(task, signal.SIGKILL)
     _gone(trainer)  # the cell's `train` dies with its job: no orphan writing the cell
+    _gone(int(job_id))  # and the job ends (its controller exits)
     killed = submit_grid(cfg, LOCAL, echo=lambda m: None)  # shows the failed cell, resubmits it, waits
     assert [s.state for s in killed] == ["finished"] and killed[0].job_id != job_id
     assert json.loads((out / "grid.json").read_text())["jobs"]["mat-lgs-a1-s0"]["earlier_jobs"] == [job_id]
