@@ -147,9 +147,14 @@ def test_preempted_or_killed_cell_continues(both_launchers, tiny_alfred, tmp_pat
     _wait_for(later)
     (task,) = _children(int(job_id))
     (trainer,) = _children(task)
+    os.kill(trainer, signal.SIGSTOP)  # frozen: now only its job's death can end it
     assert not (run / "checkpoints" / "step_00000030").exists(), "training ended before the kill"
     os.kill(task, signal.SIGKILL)
-    _gone(trainer)  # the cell's `train` dies with its job: no orphan writing the cell
+    try:
+        _gone(trainer, seconds=30)  # the cell's `train` dies with its job: no orphan writing the cell
+    finally:
+        if _alive(trainer):
+            os.kill(trainer, signal.SIGKILL)
     _gone(int(job_id))  # and the job ends (its controller exits)
     killed = submit_grid(cfg, LOCAL, echo=lambda m: None)  # shows the failed cell, resubmits it, waits
     assert [s.state for s in killed] == ["finished"] and killed[0].job_id != job_id
