@@ -256,6 +256,39 @@ def bench_train(
                        f"MAT fused {c['mat_fused_ms']} ms ({c['fused_over_clean']}x clean)")
 
 
+@bench_app.command("gpu", epilog="Examples: alfredmat bench gpu --out docs/results/gpu/summary.json (on a GPU machine, "
+                                  "~8 min) | alfredmat bench gpu --dry-run --out /tmp/gpu-plan.json (anywhere, seconds)")
+def bench_gpu(
+    out: str | None = typer.Option(None, help="JSON summary (default docs/results/gpu/summary.json, dry run: "
+                                              "docs/results/gpu/dry-run.json)."),
+    work: str = typer.Option("runs/gpu-check", help="Working directory for data, runs, logs; must be new or empty."),
+    alfred_src: str | None = typer.Option(None, help="Directory with unpack.py and the ALFRED archives "
+                                                     "(default ../shared/alfred of the checkout)."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Plan and validate every step; nothing runs on CUDA."),
+    workers: int = typer.Option(8, min=1, help="Preprocessing worker processes."),
+) -> None:
+    """The CUDA path run for real once: preprocess, train (CUDA bf16 vs CPU fp32), eval, step times, torchrun."""
+    from alfredmat.bench_gpu import DEFAULT_ALFRED_SRC, GpuCheckConfig, NoCudaError
+    from alfredmat.bench_gpu import run as run_check
+
+    out = out or f"docs/results/gpu/{'dry-run' if dry_run else 'summary'}.json"
+    try:
+        s = run_check(GpuCheckConfig(out, work, alfred_src or str(DEFAULT_ALFRED_SRC), dry_run, workers))
+    except NoCudaError as e:
+        fail(str(e), code=1)
+    for step in s["steps"]:
+        checks = ", ".join(f"{c['name']} {'-' if c['pass'] is None else 'pass' if c['pass'] else 'FAIL'}"
+                           for c in step["checks"])
+        typer.echo(f"{step['name']} ({step['budget_s']:.0f} s budget, {len(step['actions'])} actions): "
+                   f"{step['skip'] or step['status']}; {checks}")
+    if s["validation_errors"]:
+        fail(f"{len(s['validation_errors'])} planned action(s) invalid, first: {s['validation_errors'][0]} -> {out}",
+             code=1)
+    typer.echo(f"{'planned and validated' if s['dry_run'] else 'passed' if s['passed'] else 'FAILED'} -> {out}")
+    if not s["dry_run"] and not s["passed"]:
+        raise typer.Exit(1)
+
+
 @app.command("eval", epilog="Examples: alfredmat eval --run runs/mat --split unseen --alfred-root ~/alfred | "
                              "alfredmat eval --policy expert --split seen --alfred-root ~/alfred --out runs/expert "
                              "--max-subgoals 3 --dump-states")
