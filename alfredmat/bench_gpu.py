@@ -105,7 +105,12 @@ def alfredmat_argv(*args: str) -> list[str]:
 
 
 def plan(work: Path, alfred_src: Path, gpus: int, workers: int = 8) -> list[Step]:
-    """The five steps with their exact commands, budgets (seconds, 480 in all) and checks."""
+    """The five steps with their exact commands, budgets (seconds, 480 in all) and checks.
+
+    Budgets from the CPU run of the same commands here (2 shared cores): preprocess 7 s; MiniLM MAT 0.35 s
+    a step on CPU; eval ~0.75 s an episode on one CPU thread plus ~8 s start-up (the world is CPU-bound on
+    any machine, so 100 episodes twice is the longest step). The GPU steps are guesses until the first run.
+    """
     alfred, shards, runs, logs = work / "alfred", work / "shards", work / "runs", work / "logs"
     train_common = ("--shards", str(shards / "valid_seen"), "--no-progress")
     bert_lm = work / "lm" / "bert-base-random"
@@ -115,13 +120,13 @@ def plan(work: Path, alfred_src: Path, gpus: int, workers: int = 8) -> list[Step
     no_error = lambda: Check("no_error", "every command exits 0 and every call returns")
     budget = lambda: Check("within_budget", "the step ends within its time budget")
     steps = [
-        Step("1_preprocess", 45, [
+        Step("1_preprocess", 30, [
             Action([sys.executable, str(alfred_src / "unpack.py"), str(alfred)], log=str(logs / "unpack.log")),
             Action(alfredmat_argv("preprocess", "--alfred-root", str(alfred), "--out", str(shards),
                                   "--splits", "valid_seen", "--workers", str(workers)),
                    log=str(logs / "preprocess.log"))],
             [no_error(), budget()]),
-        Step("2_train", 210, [
+        Step("2_train", 180, [
             Action(call="make_bert_base_lm", kwargs={"out": str(bert_lm)}),
             Action(alfredmat_argv("train", *train_common, "--out", str(bert), "--lm", str(bert_lm),
                                   "--device", "cuda", "--max-steps", str(TRAIN_STEPS)), log=str(logs / "bert-cuda.log")),
@@ -141,8 +146,8 @@ def plan(work: Path, alfred_src: Path, gpus: int, workers: int = 8) -> list[Step
                            "tol_max": LOSS_TOL_MAX}),
              Check("mat_diagnostics_bf16", f"both CUDA runs, all {TRAIN_STEPS} steps: delta_ratio_l/g/s in "
                    f"{RATIO_RANGE} (open), mean kl >= {KL_MIN}, mean adv_gain > 0, every logged value finite",
-                   detail={"runs": [str(bert), str(minilm)]})]),
-        Step("3_eval", 90, [
+                   detail={"runs": [str(bert), str(minilm)], "cpu_fp32_reference": str(minilm_cpu)})]),
+        Step("3_eval", 150, [
             Action(alfredmat_argv("eval", *eval_common, "--device", "cuda", "--out", str(work / "eval" / "cuda")),
                    log=str(logs / "eval-cuda.log")),
             Action(alfredmat_argv("eval", *eval_common, "--device", "cpu", "--out", str(work / "eval" / "cpu")),
@@ -392,6 +397,7 @@ def evaluate_checks(step: Step, work: Path) -> None:
                 results = {r: mat_nontrivial(read_metrics(r)) for r in c.detail["runs"]}
                 c.pass_ = all(ok for ok, _ in results.values())
                 c.detail["per_run"] = {r: d for r, (_, d) in results.items()}
+                c.detail["cpu_fp32"] = mat_nontrivial(read_metrics(c.detail["cpu_fp32_reference"]))[1]  # for comparison
             elif c.name == "evaluates_on_cpu":
                 res = json.loads(Path(c.detail["results"]).read_text())
                 n = res["results"]["all"]["success"]["num_evals"]

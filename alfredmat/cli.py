@@ -282,7 +282,7 @@ def bench_gpu(
         typer.echo(f"{step['name']} ({step['budget_s']:.0f} s budget, {len(step['actions'])} actions): "
                    f"{step['skip'] or step['status']}; {checks}")
     if s["validation_errors"]:
-        fail(f"{len(s['validation_errors'])} planned action(s) invalid, first: {s['validation_errors'][0]} -> {out}",
+        fail(f"{len(s['validation_errors'])} problem(s) in the plan, first: {s['validation_errors'][0]} -> {out}",
              code=1)
     typer.echo(f"{'planned and validated' if s['dry_run'] else 'passed' if s['passed'] else 'FAILED'} -> {out}")
     if not s["dry_run"] and not s["passed"]:
