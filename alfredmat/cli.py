@@ -259,8 +259,8 @@ def bench_train(
 @bench_app.command("gpu", epilog="Examples: alfredmat bench gpu --out docs/results/gpu/summary.json (on a GPU machine, "
                                   "~8 min) | alfredmat bench gpu --dry-run --out /tmp/gpu-plan.json (anywhere, seconds)")
 def bench_gpu(
-    out: str | None = typer.Option(None, help="JSON summary (default docs/results/gpu/summary.json, dry run: "
-                                              "docs/results/gpu/dry-run.json)."),
+    out: str | None = typer.Option(None, help="JSON summary (default docs/results/gpu/summary.json; with --dry-run "
+                                              "runs/gpu-check-plan.json)."),
     work: str = typer.Option("runs/gpu-check", help="Working directory for data, runs, logs; must be new or empty."),
     alfred_src: str | None = typer.Option(None, help="Directory with unpack.py and the ALFRED archives "
                                                      "(default ../shared/alfred of the checkout)."),
@@ -271,7 +271,7 @@ def bench_gpu(
     from alfredmat.bench_gpu import DEFAULT_ALFRED_SRC, GpuCheckConfig, NoCudaError
     from alfredmat.bench_gpu import run as run_check
 
-    out = out or f"docs/results/gpu/{'dry-run' if dry_run else 'summary'}.json"
+    out = out or ("runs/gpu-check-plan.json" if dry_run else "docs/results/gpu/summary.json")
     try:
         s = run_check(GpuCheckConfig(out, work, alfred_src or str(DEFAULT_ALFRED_SRC), dry_run, workers))
     except NoCudaError as e:
