@@ -345,6 +345,53 @@ def eval_(
         typer.echo("teacher-forced F1: " + ", ".join(f"{k} {v:.3f}" for k, v in res["per_subgoal_f1"].items()))
 
 
+@app.command(epilog="Examples: alfredmat viz --run runs/mat --split unseen --episode trial_T20190908_044113_026049:0 "
+                    "--alfred-root ~/alfred --out viz | alfredmat viz --eval runs/mat/eval/valid_unseen --index 12 --out viz | "
+                    "alfredmat viz --policy expert --split unseen --index 0 --alfred-root ~/alfred --out viz")
+def viz(
+    out: str = typer.Option(..., help="Directory for <task_id>_<repeat_idx>.mp4 and .png."),
+    episode: str | None = typer.Option(None, help="TASK_ID[:REPEAT]: trial id (or task folder/trial id); REPEAT 0 "
+                                                  "unless given."),
+    index: int | None = typer.Option(None, min=0, help="The split's N-th episode (oct21.json order) instead."),
+    split: str | None = typer.Option(None, help="seen | unseen | train (default unseen, or the --eval's split)."),
+    alfred_root: str | None = typer.Option(None, help="ALFRED checkout (default: the --eval's)."),
+    run: str | None = typer.Option(None, help="Training run directory (policy model)."),
+    checkpoint: str | None = typer.Option(None, help="Checkpoint file or step directory (default: the run's last)."),
+    eval_dir: str | None = typer.Option(None, "--eval", help="An `alfredmat eval` output directory: its config.toml "
+                                                             "says policy, run, checkpoint, sample, seed; its "
+                                                             "episodes.jsonl is checked against."),
+    policy: str = typer.Option("model", callback=_choice("model", "expert"), help="model | expert."),
+    expert_nav: str = typer.Option("expert", callback=_choice("expert", "computed", "replay"),
+                                   help="The expert's navigation (see eval --help)."),
+    sample: bool = typer.Option(False, help="Sample as `eval --sample` does (seeded)."),
+    seed: int = typer.Option(0, help="Sampling seed."),
+    device: str = typer.Option("cpu", help="cpu | cuda."),
+    fps: int = typer.Option(4, min=1, help="Video frame rate; one frame per low-level step."),
+) -> None:
+    """Re-run one episode with recording: a video of the agent's map (one frame per step) and a summary PNG.
+
+    The re-run is checked against the episode's line in episodes.jsonl when there is one (--eval DIR, or
+    RUN/eval/<split> with the same settings).
+    """
+    from alfredmat.alfred.splits import AlfredRootError
+    from alfredmat.alfred.trajectory import TrajectoryError
+    from alfredmat.sim.records import RunDirError
+    from alfredmat.viz import VizConfig
+    from alfredmat.viz import run as run_viz
+
+    try:
+        res = run_viz(VizConfig(out, episode, index, split, alfred_root, policy, run, checkpoint, eval_dir,
+                                expert_nav, sample, seed, device, fps))
+    except (ValueError, FileNotFoundError, AlfredRootError, RunDirError, TrajectoryError, OSError) as e:
+        fail(str(e).splitlines()[0] if str(e) else type(e).__name__)
+    r = res["record"]
+    typer.echo(f"{r['trial']}:{r['repeat_idx']} {'success' if r['success'] else 'failure'}, GC "
+               f"{r['completed_goal_conditions']}/{r['total_goal_conditions']}, {r['path_len']} steps, "
+               f"{r['failures']} failures" + ("; equals episodes.jsonl" if res["checked"] else ""))
+    typer.echo(f"{res['video']} ({res['frames']} frames at {res['fps']} fps), {res['summary']} "
+               f"(episode {res['episode_s']} s, render {res['render_s']} s)")
+
+
 @bench_app.command("eval", epilog="Example: alfredmat bench eval --alfred-root ~/alfred --split unseen --json")
 def bench_eval(
     alfred_root: str = typer.Option(..., help="ALFRED checkout."),

@@ -7,6 +7,7 @@ The map is built here and nowhere else: evaluation drives a `Runner` through the
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -52,6 +53,9 @@ class Runner:
     failures: int = 0
     end_reason: str = ""
     seen: ObservedMap | None = None
+    # called after every counted step with (runner, action, target, failure reason): recording only
+    # (alfredmat viz); it must not act, so the episode is the same with or without it
+    observer: Callable[[Runner, str, str | None, str | None], None] | None = field(default=None, repr=False)
     _floor_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)
     _floor_flat: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
     _visible_cache: tuple[list[str], np.ndarray, set[str]] | None = field(default=None, repr=False)
@@ -84,6 +88,8 @@ class Runner:
             self.failures += 1
         elif self.observe:
             self._after(action, target_id)
+        if self.observer is not None:
+            self.observer(self, action, target_id, why)
         return why
 
     def fail(self, reason: str) -> str:

@@ -135,8 +135,12 @@ def _trajectory(path: str) -> Trajectory:
 
 
 def evaluate_episode(ar: AlfredRoot, ep: Episode, cfg: EvalConfig, states_dir: Path | None,
-                     inventory: Inventory | None = None, observations_dir: Path | None = None) -> dict[str, Any]:
-    """Run one episode; returns its episodes.jsonl record (TrajectoryError for an unusable file)."""
+                     inventory: Inventory | None = None, observations_dir: Path | None = None,
+                     recorder: Any = None) -> dict[str, Any]:
+    """Run one episode; returns its episodes.jsonl record (TrajectoryError for an unusable file).
+
+    `recorder` (alfredmat.sim.recording.Recorder) watches the episode for `alfredmat viz`: it wraps the
+    policy and observes the runner's steps without acting, so the record is the same with it."""
     traj = _trajectory(str(ar.traj_path(ep.split, ep.task)))
     if not traj.has_plan or traj.pddl is None:
         raise TrajectoryError("no plan to evaluate")
@@ -149,6 +153,8 @@ def evaluate_episode(ar: AlfredRoot, ep: Episode, cfg: EvalConfig, states_dir: P
     policy = make_policy(cfg, traj, world)
     runner = Runner(world, layout.grid, cfg.limits, observe=policy.observes)
     goal = traj.annotations[ep.repeat_idx].task_desc
+    if recorder is not None:
+        policy = recorder.attach(runner, policy, traj, goal)
     maps: list[str] = []
     dump = (lambda k, snap: maps.append(json.dumps(snap.to_json(k)))) if observations_dir is not None else None
     outcomes = run_episode(runner, policy, EpisodeContext(traj.task_id, ep.repeat_idx, goal), on_subgoal=dump)
@@ -161,11 +167,14 @@ def evaluate_episode(ar: AlfredRoot, ep: Episode, cfg: EvalConfig, states_dir: P
         header = {"task_id": traj.task_id, "repeat_idx": ep.repeat_idx, "task_type": traj.task_type,
                   "pddl_params": asdict(traj.pddl)}
         RunDir.write_json(states_dir / f"{traj.task_id}_{ep.repeat_idx}.json", state_record(world, meta, header, s, ts))
-    return {"task": ep.task, "trial": traj.task_id, "type": traj.task_type, "repeat_idx": ep.repeat_idx,
-            "goal_instr": goal, "completed_goal_conditions": s, "total_goal_conditions": ts, "success": s == ts,
-            "path_len": runner.steps, "expert_len": len(traj.low), "failures": runner.failures,
-            "end_reason": runner.end_reason, "subgoals": len(outcomes),
-            "failed_subgoals": [f"{o.subgoal.action} {o.object_id}: {o.reason}" for o in outcomes if not o.success]}
+    rec = {"task": ep.task, "trial": traj.task_id, "type": traj.task_type, "repeat_idx": ep.repeat_idx,
+           "goal_instr": goal, "completed_goal_conditions": s, "total_goal_conditions": ts, "success": s == ts,
+           "path_len": runner.steps, "expert_len": len(traj.low), "failures": runner.failures,
+           "end_reason": runner.end_reason, "subgoals": len(outcomes),
+           "failed_subgoals": [f"{o.subgoal.action} {o.object_id}: {o.reason}" for o in outcomes if not o.success]}
+    if recorder is not None:
+        recorder.finish(outcomes, rec)
+    return rec
 
 
 def run(cfg: EvalConfig, progress: Callable[[int, int], Any] | None = None) -> dict[str, Any]:

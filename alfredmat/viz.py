@@ -1,0 +1,294 @@
+"""`alfredmat viz`: one episode as a video (one frame per low-level step) and a one-page summary.
+
+Reading episodes.jsonl does not say why an episode failed; watching the agent does. The episode is
+re-run deterministically with a `Recorder` (alfredmat/sim/recording.py) and checked against its line in
+episodes.jsonl when there is one. The drawing below knows nothing of ALFRED: it draws cells, coloured
+points, a path, an arrow and text with numpy and cv2 (the video, mp4v) and matplotlib (the summary).
+"""
+
+from __future__ import annotations
+
+import colorsys
+import textwrap
+import time
+import tomllib
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from alfredmat.alfred.geometry import GRID_XZ
+from alfredmat.alfred.vocab import CLASS_INDEX
+from alfredmat.sim.recording import IssuedSubgoal, Recording, StepFrame
+
+FPS = 4  # frames per second of the video: one frame per counted low-level step
+SCALE = 8  # pixels per map cell: the 61 × 61 map is 488 px square
+MAP_PX = GRID_XZ * SCALE
+MARGIN, HEADER = 12, 36
+PANEL_W = 500
+WIDTH = MARGIN * 3 + MAP_PX + PANEL_W  # 1036
+HEIGHT = HEADER + MAP_PX + MARGIN * 2  # 548
+FONT = cv2.FONT_HERSHEY_SIMPLEX
+
+BG, FLOOR, FLOOR_SEEN = (24, 24, 28), (58, 58, 64), (150, 150, 156)
+PATH, AGENT, HEADING, TARGET, MASK = (60, 170, 255), (255, 255, 255), (255, 60, 60), (255, 220, 0), (255, 0, 200)
+OK, BAD, TEXT, DIM = (90, 220, 90), (255, 90, 90), (235, 235, 235), (150, 150, 150)
+
+
+def class_colour(name: str) -> tuple[int, int, int]:
+    """A fixed RGB colour per class (golden-ratio hues over the class index), the same in every episode."""
+    h = (CLASS_INDEX.get(name, sum(map(ord, name))) * 0.618034) % 1.0
+    r, g, b = colorsys.hsv_to_rgb(h, 0.75, 0.95)
+    return int(r * 255), int(g * 255), int(b * 255)
+
+
+def _px(cx: float, cz: float) -> tuple[int, int]:
+    """Map cell coordinates (x right, z up) to (col, row) pixels of the map image."""
+    return int(round(cx * SCALE)), int(round((GRID_XZ - cz) * SCALE))
+
+
+def _paint_cells(img: np.ndarray, flat: np.ndarray, colour: tuple[int, int, int]) -> None:
+    flat = np.asarray(flat, dtype=np.int64)
+    flat = flat[flat >= 0]
+    cells = np.zeros((GRID_XZ, GRID_XZ), bool)  # [row, col] with row 0 at the top (z high)
+    cells[GRID_XZ - 1 - flat % GRID_XZ, flat // GRID_XZ] = True
+    big = np.kron(cells, np.ones((SCALE, SCALE), bool))
+    img[big] = colour
+
+
+def draw_map(floor_all: np.ndarray, frame: StepFrame, path: list[tuple[float, float]],
+             sg: IssuedSubgoal | None, markers: list[tuple[str, tuple[float, float], bool]] = ()) -> np.ndarray:
+    """The top-down map (RGB, MAP_PX square): floor plan, floor seen, mask, path, objects, target, agent."""
+    img = np.full((MAP_PX, MAP_PX, 3), BG, np.uint8)
+    _paint_cells(img, floor_all, FLOOR)
+    _paint_cells(img, frame.floor_seen, FLOOR_SEEN)
+    if sg is not None and sg.mask_2d is not None and sg.mask_2d.max() > 0:
+        m = (sg.mask_2d / sg.mask_2d.max()).T[::-1]  # [ix, iz] -> [row, col]
+        a = np.kron(m, np.ones((SCALE, SCALE), np.float32))[..., None] * 0.7
+        img[:] = (img * (1 - a) + np.array(MASK, np.float32) * a).astype(np.uint8)
+    if len(path) > 1:
+        cv2.polylines(img, [np.array([_px(*p) for p in path], np.int32)], False, PATH, 2, cv2.LINE_AA)
+    for _, cls, cx, cz in frame.objects:
+        cv2.circle(img, _px(cx, cz), 3, class_colour(cls), -1, cv2.LINE_AA)
+    for label, (cx, cz), ok in markers:
+        p = _px(cx, cz)
+        cv2.circle(img, p, 6, OK if ok else BAD, 1, cv2.LINE_AA)
+        cv2.putText(img, label, (p[0] + 6, p[1] - 4), FONT, 0.35, OK if ok else BAD, 1, cv2.LINE_AA)
+    if sg is not None and sg.target_cell is not None:
+        cv2.circle(img, _px(*sg.target_cell), 8, TARGET, 2, cv2.LINE_AA)
+    cx, cz, yaw = frame.agent
+    p = _px(cx, cz)
+    tip = _px(cx + 1.6 * np.sin(np.radians(yaw)), cz + 1.6 * np.cos(np.radians(yaw)))
+    cv2.circle(img, p, 5, AGENT, -1, cv2.LINE_AA)
+    cv2.arrowedLine(img, p, tip, HEADING, 2, cv2.LINE_AA, tipLength=0.4)
+    return img
+
+
+def subgoal_line(sg: IssuedSubgoal, done: bool = True) -> str:
+    """One subgoal as text: index, action, class, instance, outcome."""
+    head = f"{sg.index + 1}. {sg.action} {sg.object_class}".rstrip()
+    if sg.action == "Stop":
+        return head
+    inst = f" [{sg.object_id}]" if sg.object_id else ""
+    if not done or sg.success is None:
+        return f"{head}{inst} ..."
+    return f"{head}{inst} " + ("ok" if sg.success else f"FAILED: {sg.reason}")
+
+
+def _text(img: np.ndarray, s: str, xy: tuple[int, int], colour: tuple[int, int, int] = TEXT,
+          size: float = 0.42) -> None:
+    cv2.putText(img, s, xy, FONT, size, colour, 1, cv2.LINE_AA)
+
+
+def draw_frame(rec: Recording, k: int, path: list[tuple[float, float]]) -> np.ndarray:
+    """Frame k (RGB, HEIGHT × WIDTH): the map on the left, goal, counters and subgoals on the right."""
+    f = rec.frames[k]
+    sg = rec.subgoals[f.subgoal] if 0 <= f.subgoal < len(rec.subgoals) else None
+    img = np.full((HEIGHT, WIDTH, 3), BG, np.uint8)
+    img[HEADER:HEADER + MAP_PX, MARGIN:MARGIN + MAP_PX] = draw_map(rec.floor_all, f, path, sg)
+    _text(img, f"{rec.task_id}  repeat {rec.repeat_idx}", (MARGIN, 24), DIM, 0.45)
+    x, y = MARGIN * 2 + MAP_PX, HEADER
+    for line in textwrap.wrap("Goal: " + rec.goal, 62)[:3]:
+        _text(img, line, (x, y + 10))
+        y += 18
+    y += 8
+    _text(img, f"step {f.step}   failures {f.failures}   held: {f.held or '-'}", (x, y + 10), TEXT, 0.5)
+    y += 24
+    act = f"{f.action}" + (f" {f.target}" if f.target else "")
+    _text(img, ("FAILED " if f.failure else "") + act[:58] + (f": {f.failure}" if f.failure else ""), (x, y + 10),
+          BAD if f.failure else DIM)
+    y += 24
+    _text(img, "now: " + ("opening spin" if sg is None else subgoal_line(sg, done=False))[:60], (x, y + 10), TARGET)
+    y += 26
+    n_rows = (HEIGHT - y - MARGIN) // 17
+    cur = max(f.subgoal, 0)
+    start = min(max(cur - n_rows // 2, 0), max(len(rec.subgoals) - n_rows, 0))
+    for s in rec.subgoals[start:start + n_rows]:
+        done = s.index < f.subgoal or (s.index == f.subgoal and f.step >= _end_of(rec, s))
+        future = s.index > f.subgoal
+        colour = DIM if future or not done else (OK if s.success else BAD)
+        _text(img, subgoal_line(s, done)[:64], (x, y + 10), colour, 0.38)
+        y += 17
+    return img
+
+
+def _end_of(rec: Recording, s: IssuedSubgoal) -> int:
+    """The step count at which subgoal s ended: the next subgoal's issue, else the episode's end."""
+    nxt = rec.subgoals[s.index + 1].issued_at if s.index + 1 < len(rec.subgoals) else rec.record.get("path_len", 0)
+    return int(nxt)
+
+
+def write_video(rec: Recording, path: Path, fps: int = FPS) -> int:
+    """DIR/<task>_<repeat>.mp4, one frame per counted low-level step; returns the number of frames."""
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (WIDTH, HEIGHT))
+    if not writer.isOpened():
+        raise OSError(f"{path}: cv2.VideoWriter cannot write mp4v here")
+    trail: list[tuple[float, float]] = []
+    try:
+        for k, f in enumerate(rec.frames):
+            trail.append(f.agent[:2])
+            writer.write(cv2.cvtColor(draw_frame(rec, k, trail), cv2.COLOR_RGB2BGR))
+    finally:
+        writer.release()
+    return len(rec.frames)
+
+
+def summary_lines(rec: Recording) -> list[str]:
+    """The summary's text: the outcome, then every subgoal of the episode with its outcome."""
+    r = rec.record
+    gc, total = r.get("completed_goal_conditions", 0), r.get("total_goal_conditions", 0)
+    lines = [f"Goal: {rec.goal}",
+             f"{'SUCCESS' if r.get('success') else 'FAILURE'}: goal conditions met {gc} / {total}, missed {total - gc}",
+             f"steps {r.get('path_len')} (expert {r.get('expert_len')}), failures {r.get('failures')}, "
+             f"ended by {r.get('end_reason')}",
+             f"subgoals ({len(rec.subgoals)}):"]
+    return lines + [subgoal_line(s) for s in rec.subgoals]
+
+
+def write_summary(rec: Recording, path: Path) -> list[str]:
+    """DIR/<task>_<repeat>.png: the whole path on the final map, interaction sites numbered, the text."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+
+    lines = summary_lines(rec)
+    trail = [f.agent[:2] for f in rec.frames]
+    markers = [(str(s.index + 1), s.target_cell, bool(s.success)) for s in rec.subgoals if s.target_cell is not None]
+    last = rec.frames[-1] if rec.frames else None
+    fig = plt.figure(figsize=(15, 8.5), dpi=100)
+    ax = fig.add_axes((0.01, 0.08, 0.52, 0.86))
+    ax.set_axis_off()
+    if last is not None:
+        ax.imshow(draw_map(rec.floor_all, last, trail, None, markers))
+        classes = sorted({c for _, c, _, _ in last.objects})
+        ax.legend(handles=[Patch(color=np.array(class_colour(c)) / 255, label=c) for c in classes], loc="upper left",
+                  bbox_to_anchor=(0.0, -0.0), ncol=6, fontsize=6.5, frameon=False)
+    ax.set_title(f"{rec.task_id}  repeat {rec.repeat_idx}   (path: blue; numbers: subgoal targets, green ok / red failed)",
+                 fontsize=9)
+    tx = fig.add_axes((0.55, 0.02, 0.44, 0.94))
+    tx.set_axis_off()
+    wrapped: list[tuple[str, str]] = []
+    for i, line in enumerate(lines):
+        colour = "black" if i < 4 else ("tab:red" if "FAILED" in line else "tab:green" if line.endswith(" ok") else "0.3")
+        for j, part in enumerate(textwrap.wrap(line, 90) or [""]):
+            wrapped.append(("    " * (j > 0) + part, colour))
+    size = max(5.0, min(10.0, 640 / max(len(wrapped), 1)))
+    for i, (part, colour) in enumerate(wrapped):
+        tx.text(0, 1 - i * size / 560, part, fontsize=size, color=colour, family="monospace", va="top",
+                transform=tx.transAxes)
+    fig.savefig(path)
+    plt.close(fig)
+    return lines
+
+
+@dataclass(frozen=True)
+class VizConfig:
+    """One `alfredmat viz` call: which evaluation setting, which episode, where to write."""
+
+    out: str
+    episode: str | None = None
+    index: int | None = None
+    split: str | None = None
+    alfred_root: str | None = None
+    policy: str = "model"
+    run: str | None = None
+    checkpoint: str | None = None
+    eval_dir: str | None = None
+    expert_nav: str = "expert"
+    sample: bool = False
+    seed: int = 0
+    device: str = "cpu"
+    fps: int = FPS
+
+
+def eval_config(cfg: VizConfig):
+    """The EvalConfig to re-run with, and the episodes.jsonl to check against (None: nothing recorded)."""
+    from alfredmat.alfred.splits import SPLIT_ALIASES
+    from alfredmat.sim.episode import Limits
+    from alfredmat.sim.evaluate import EvalConfig
+    from alfredmat.sim.recording import RecordingError
+
+    if cfg.eval_dir:
+        ed = Path(cfg.eval_dir)
+        if not (ed / "config.toml").is_file():
+            raise RecordingError(f"--eval {ed}: no config.toml (not an `alfredmat eval` output directory)")
+        d = tomllib.loads((ed / "config.toml").read_text())
+        names = {f.name for f in fields(EvalConfig)} - {"limits", "out"}
+        kw: dict[str, Any] = {k: v for k, v in d.items() if k in names}
+        if cfg.alfred_root:
+            kw["alfred_root"] = cfg.alfred_root
+        if cfg.split and SPLIT_ALIASES.get(cfg.split, cfg.split) != kw.get("split"):
+            raise RecordingError(f"--split {cfg.split}: the evaluation {ed} is of {kw.get('split')}")
+        return EvalConfig(out=cfg.out, limits=Limits(**d.get("limits", {})), **kw), ed / "episodes.jsonl"
+    if not cfg.alfred_root:
+        raise RecordingError("--alfred-root is required unless --eval DIR names an evaluation")
+    if cfg.policy == "model":
+        if not cfg.run and not cfg.checkpoint:
+            raise RecordingError("--policy model needs --run RUN (or --checkpoint PATH, or --eval DIR)")
+        if cfg.run and not Path(cfg.run).is_dir():
+            raise RecordingError(f"--run {cfg.run}: no such run directory")
+    ec = EvalConfig(cfg.alfred_root, cfg.split or "unseen", cfg.out, cfg.policy, run=cfg.run,
+                    checkpoint=cfg.checkpoint, sample=cfg.sample, seed=cfg.seed, device=cfg.device,
+                    expert_nav=cfg.expert_nav)
+    default = Path(cfg.run) / "eval" / ec.split if cfg.run else None
+    if default is not None and (default / "identity.json").is_file():
+        import json
+
+        if json.loads((default / "identity.json").read_text()) == json.loads(json.dumps(ec.identity())):
+            return ec, default / "episodes.jsonl"
+    return ec, None
+
+
+def run(cfg: VizConfig) -> dict[str, Any]:
+    """Re-run the episode with recording, check it, write the video and the summary; returns what was done."""
+    from alfredmat.alfred.inventory import inventory_for
+    from alfredmat.alfred.splits import AlfredRoot
+    from alfredmat.sim.evaluate import evaluate_episode
+    from alfredmat.sim.recording import Recorder, RecordingError, check, find_episode, recorded_line
+
+    t0 = time.perf_counter()
+    ec, jsonl = eval_config(cfg)
+    ar = AlfredRoot.find(ec.alfred_root)
+    ep = find_episode(ar, ec.split, cfg.episode, cfg.index)
+    recorder = Recorder()
+    record = evaluate_episode(ar, ep, ec, None, inventory_for(ar.root, ec.inventory), recorder=recorder)
+    recorded = recorded_line(jsonl, ep) if jsonl is not None else None
+    if recorded is not None:
+        check(record, recorded)
+    rec = recorder.recording
+    if rec is None:
+        raise RecordingError("the episode ran without its recorder")
+    t1 = time.perf_counter()
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = f"{rec.task_id}_{rec.repeat_idx}"
+    frames = write_video(rec, out / f"{stem}.mp4", cfg.fps)
+    lines = write_summary(rec, out / f"{stem}.png")
+    t2 = time.perf_counter()
+    return {"video": str(out / f"{stem}.mp4"), "summary": str(out / f"{stem}.png"), "frames": frames,
+            "fps": cfg.fps, "lines": lines, "record": record, "checked": recorded is not None,
+            "episode_s": round(t1 - t0, 2), "render_s": round(t2 - t1, 2)}
