@@ -28,7 +28,7 @@ SCALE = 8  # pixels per map cell: the 61 × 61 map is 488 px square
 MAP_PX = GRID_XZ * SCALE
 MARGIN, HEADER = 12, 36
 PANEL_W = 500
-WIDTH = MARGIN * 3 + MAP_PX + PANEL_W  # 1036
+WIDTH = MARGIN * 3 + MAP_PX + PANEL_W  # 1024
 HEIGHT = HEADER + MAP_PX + MARGIN * 2  # 548
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 
@@ -114,7 +114,10 @@ def draw_frame(rec: Recording, k: int, path: list[tuple[float, float]]) -> np.nd
         _text(img, line, (x, y + 10))
         y += 18
     y += 8
-    _text(img, f"step {f.step}   failures {f.failures}   held: {f.held or '-'}", (x, y + 10), TEXT, 0.5)
+    # a subgoal that fails before acting (no instance, no path) counts a failure without a step: after the
+    # last step only the episode's record has it
+    fails = max(f.failures, int(rec.record.get("failures", 0))) if k == len(rec.frames) - 1 else f.failures
+    _text(img, f"step {f.step}   failures {fails}   held: {f.held or '-'}", (x, y + 10), TEXT, 0.5)
     y += 24
     act = f"{f.action}" + (f" {f.target}" if f.target else "")
     _text(img, ("FAILED " if f.failure else "") + act[:58] + (f": {f.failure}" if f.failure else ""), (x, y + 10),

@@ -235,7 +235,7 @@ def test_tests_split_has_no_subgoals(alfred_root, tmp_path):
 
 
 COMMANDS = (["preprocess"], ["train"], ["eval"], ["grid"], ["report"], ["synth"], ["demo"],
-            ["bench", "preprocess"], ["bench", "train"], ["bench", "eval"])
+            ["bench", "preprocess"], ["bench", "train"], ["bench", "eval"], ["viz"])
 
 
 def test_cli_help_for_every_command():
