@@ -31,10 +31,12 @@ PANEL_W = 500
 WIDTH = MARGIN * 3 + MAP_PX + PANEL_W  # 1024
 HEIGHT = HEADER + MAP_PX + MARGIN * 2  # 548
 FONT = cv2.FONT_HERSHEY_SIMPLEX
+SUBGOAL_ROWS = 14  # the subgoal list shows a window of this many around the current one
 
 BG, FLOOR, FLOOR_SEEN = (24, 24, 28), (58, 58, 64), (150, 150, 156)
 PATH, AGENT, HEADING, TARGET, MASK = (60, 170, 255), (255, 255, 255), (255, 60, 60), (255, 220, 0), (255, 0, 200)
 OK, BAD, TEXT, DIM = (90, 220, 90), (255, 90, 90), (235, 235, 235), (150, 150, 150)
+_BLANK = np.tile(np.array(BG, np.uint8), (HEIGHT, WIDTH, 1))  # each frame starts as a copy
 
 
 def class_colour(name: str) -> tuple[int, int, int]:
@@ -49,27 +51,32 @@ def _px(cx: float, cz: float) -> tuple[int, int]:
     return int(round(cx * SCALE)), int(round((GRID_XZ - cz) * SCALE))
 
 
-def _paint_cells(img: np.ndarray, flat: np.ndarray, colour: tuple[int, int, int]) -> None:
+def _cells_small(flat: np.ndarray) -> np.ndarray:
+    """Flat 2-D cells ix·61 + iz as a boolean [row, col] image of the map, row 0 at the top (z high)."""
     flat = np.asarray(flat, dtype=np.int64)
     flat = flat[flat >= 0]
-    cells = np.zeros((GRID_XZ, GRID_XZ), bool)  # [row, col] with row 0 at the top (z high)
+    cells = np.zeros((GRID_XZ, GRID_XZ), bool)
     cells[GRID_XZ - 1 - flat % GRID_XZ, flat // GRID_XZ] = True
-    big = np.kron(cells, np.ones((SCALE, SCALE), bool))
-    img[big] = colour
+    return cells
 
 
-def draw_map(floor_all: np.ndarray, frame: StepFrame, path: list[tuple[float, float]],
+def draw_map(floor_all: np.ndarray, frame: StepFrame, path: list[tuple[float, float]] | np.ndarray,
              sg: IssuedSubgoal | None, markers: list[tuple[str, tuple[float, float], bool]] = ()) -> np.ndarray:
-    """The top-down map (RGB, MAP_PX square): floor plan, floor seen, mask, path, objects, target, agent."""
-    img = np.full((MAP_PX, MAP_PX, 3), BG, np.uint8)
-    _paint_cells(img, floor_all, FLOOR)
-    _paint_cells(img, frame.floor_seen, FLOOR_SEEN)
+    """The top-down map (RGB, MAP_PX square): floor plan, floor seen, mask, path, objects, target, agent.
+
+    The cell layers are painted on the 61 × 61 image and scaled up (nearest), the rest drawn at full size."""
+    small = np.empty((GRID_XZ, GRID_XZ, 3), np.uint8)
+    small[:] = BG
+    small[_cells_small(floor_all)] = FLOOR
+    small[_cells_small(frame.floor_seen)] = FLOOR_SEEN
     if sg is not None and sg.mask_2d is not None and sg.mask_2d.max() > 0:
-        m = (sg.mask_2d / sg.mask_2d.max()).T[::-1]  # [ix, iz] -> [row, col]
-        a = np.kron(m, np.ones((SCALE, SCALE), np.float32))[..., None] * 0.7
-        img[:] = (img * (1 - a) + np.array(MASK, np.float32) * a).astype(np.uint8)
-    if len(path) > 1:
-        cv2.polylines(img, [np.array([_px(*p) for p in path], np.int32)], False, PATH, 2, cv2.LINE_AA)
+        a = (sg.mask_2d / sg.mask_2d.max()).T[::-1, :, None] * 0.7  # [ix, iz] -> [row, col]
+        small = (small * (1 - a) + np.array(MASK, np.float32) * a).astype(np.uint8)
+    img = cv2.resize(small, (MAP_PX, MAP_PX), interpolation=cv2.INTER_NEAREST)
+    pts = np.asarray(path, dtype=np.float64).reshape(-1, 2)
+    if len(pts) > 1:
+        px = np.column_stack([pts[:, 0] * SCALE, (GRID_XZ - pts[:, 1]) * SCALE]).round().astype(np.int32)
+        cv2.polylines(img, [px], False, PATH, 2, cv2.LINE_AA)
     for _, cls, cx, cz in frame.objects:
         cv2.circle(img, _px(cx, cz), 3, class_colour(cls), -1, cv2.LINE_AA)
     for label, (cx, cz), ok in markers:
@@ -106,7 +113,7 @@ def draw_frame(rec: Recording, k: int, path: list[tuple[float, float]]) -> np.nd
     """Frame k (RGB, HEIGHT × WIDTH): the map on the left, goal, counters and subgoals on the right."""
     f = rec.frames[k]
     sg = rec.subgoals[f.subgoal] if 0 <= f.subgoal < len(rec.subgoals) else None
-    img = np.full((HEIGHT, WIDTH, 3), BG, np.uint8)
+    img = _BLANK.copy()
     img[HEADER:HEADER + MAP_PX, MARGIN:MARGIN + MAP_PX] = draw_map(rec.floor_all, f, path, sg)
     _text(img, f"{rec.task_id}  repeat {rec.repeat_idx}", (MARGIN, 24), DIM, 0.45)
     x, y = MARGIN * 2 + MAP_PX, HEADER
@@ -125,7 +132,7 @@ def draw_frame(rec: Recording, k: int, path: list[tuple[float, float]]) -> np.nd
     y += 24
     _text(img, "now: " + ("opening spin" if sg is None else subgoal_line(sg, done=False))[:60], (x, y + 10), TARGET)
     y += 26
-    n_rows = (HEIGHT - y - MARGIN) // 17
+    n_rows, list_top = SUBGOAL_ROWS, y
     cur = max(f.subgoal, 0)
     start = min(max(cur - n_rows // 2, 0), max(len(rec.subgoals) - n_rows, 0))
     for s in rec.subgoals[start:start + n_rows]:
@@ -134,7 +141,18 @@ def draw_frame(rec: Recording, k: int, path: list[tuple[float, float]]) -> np.nd
         colour = DIM if future or not done else (OK if s.success else BAD)
         _text(img, subgoal_line(s, done)[:64], (x, y + 10), colour, 0.38)
         y += 17
+    _legend(img, sorted({c for _, c, _, _ in f.objects}), x, list_top + 17 * n_rows + 4)
     return img
+
+
+def _legend(img: np.ndarray, classes: list[str], x: int, y: int) -> None:
+    """Colour swatches of the observed classes, three columns, as many rows as fit."""
+    col_w, row_h = PANEL_W // 3, 15
+    rows = max((HEIGHT - MARGIN - y) // row_h, 0)
+    for i, c in enumerate(classes[:rows * 3]):
+        cx, cy = x + (i % 3) * col_w, y + (i // 3) * row_h
+        cv2.rectangle(img, (cx, cy), (cx + 10, cy + 10), class_colour(c), -1)
+        _text(img, c[:20], (cx + 14, cy + 9), DIM, 0.36)
 
 
 def _end_of(rec: Recording, s: IssuedSubgoal) -> int:
