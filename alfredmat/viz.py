@@ -133,12 +133,10 @@ def draw_frame(rec: Recording, k: int, path: list[tuple[float, float]]) -> np.nd
     _text(img, "now: " + ("opening spin" if sg is None else subgoal_line(sg, done=False))[:60], (x, y + 10), TARGET)
     y += 26
     n_rows, list_top = SUBGOAL_ROWS, y
-    cur = max(f.subgoal, 0)
-    start = min(max(cur - n_rows // 2, 0), max(len(rec.subgoals) - n_rows, 0))
-    for s in rec.subgoals[start:start + n_rows]:
-        done = s.index < f.subgoal or (s.index == f.subgoal and f.step >= _end_of(rec, s))
-        future = s.index > f.subgoal
-        colour = DIM if future or not done else (OK if s.success else BAD)
+    issued = rec.subgoals[:f.subgoal + 1]  # what the policy has answered so far, never the future
+    for s in issued[max(len(issued) - n_rows, 0):]:
+        done = s.index < f.subgoal or f.step >= _end_of(rec, s)
+        colour = DIM if not done else (OK if s.success else BAD)
         _text(img, subgoal_line(s, done)[:64], (x, y + 10), colour, 0.38)
         y += 17
     _legend(img, sorted({c for _, c, _, _ in f.objects}), x, list_top + 17 * n_rows + 4)
@@ -201,13 +199,13 @@ def write_summary(rec: Recording, path: Path) -> list[str]:
     markers = [(str(s.index + 1), s.target_cell, bool(s.success)) for s in rec.subgoals if s.target_cell is not None]
     last = rec.frames[-1] if rec.frames else None
     fig = plt.figure(figsize=(15, 8.5), dpi=100)
-    ax = fig.add_axes((0.01, 0.08, 0.52, 0.86))
+    ax = fig.add_axes((0.01, 0.16, 0.52, 0.79))
     ax.set_axis_off()
     if last is not None:
         ax.imshow(draw_map(rec.floor_all, last, trail, None, markers))
         classes = sorted({c for _, c, _, _ in last.objects})
         ax.legend(handles=[Patch(color=np.array(class_colour(c)) / 255, label=c) for c in classes], loc="upper left",
-                  bbox_to_anchor=(0.0, -0.0), ncol=6, fontsize=6.5, frameon=False)
+                  bbox_to_anchor=(0.0, 0.0), ncol=7, fontsize=6.5, frameon=False)
     ax.set_title(f"{rec.task_id}  repeat {rec.repeat_idx}   (path: blue; numbers: subgoal targets, green ok / red failed)",
                  fontsize=9)
     tx = fig.add_axes((0.55, 0.02, 0.44, 0.94))
@@ -279,7 +277,9 @@ def eval_config(cfg: VizConfig):
     if default is not None and (default / "identity.json").is_file():
         import json
 
-        if json.loads((default / "identity.json").read_text()) == json.loads(json.dumps(ec.identity())):
+        recorded, ours = json.loads((default / "identity.json").read_text()), json.loads(json.dumps(ec.identity()))
+        recorded.pop("shards", None), ours.pop("shards", None)  # the teacher-forced F1's input, not the episode's
+        if recorded == ours:
             return ec, default / "episodes.jsonl"
     return ec, None
 
