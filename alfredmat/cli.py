@@ -311,8 +311,8 @@ def eval_(
                                                        "OUT/observations/<task_id>_<repeat_idx>.jsonl."),
     expert_nav: str = typer.Option("expert", help="expert: A* to the expert's poses | computed: the world's own "
                                                   "poses on the floor plan's lattice | replay: the expert's own steps."),
-    inventory: str | None = typer.Option(None, help="Static-object inventory file (default: the root's, cached; "
-                                                    "preprocess writes SHARDS/inventory.json)."),
+    inventory: str | None = typer.Option(None, help="Static-object inventory file (default: SHARDS/inventory.json "
+                                                    "of the run's shards, else the root's, cached)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
     """Closed-loop evaluation in the symbolic world: episodes.jsonl, results.json (SR, GC, PLW, F1)."""

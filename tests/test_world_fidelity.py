@@ -34,13 +34,14 @@ def _table(directory: Path, name: str) -> list[dict]:
 
 
 @pytest.fixture(scope="module")
-def replays(alfred_root: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """The expert's own steps replayed by `alfredmat eval`, maps and final states dumped."""
+def replays(alfred_root: Path, valid_shards: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """The expert's own steps replayed by `alfredmat eval`, maps and final states dumped, with the furniture
+    inventory the shards were made with (the root may have gained the train split since)."""
     out = {}
-    for split in SPLITS:
+    for split, name in SPLITS.items():
         d = tmp_path_factory.mktemp(f"replay-{split}")
         res = run(EvalConfig(str(alfred_root), split, str(d), expert_nav="replay", dump_observations=True,
-                             dump_states=True))
+                             dump_states=True, shards=str(valid_shards / name)))
         a = res["results"]["all"]
         assert a["success"]["success_rate"] == 1.0 and a["goal_condition_success"]["goal_condition_success_rate"] == 1.0
         out[split] = d

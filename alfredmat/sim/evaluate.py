@@ -17,7 +17,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from alfredmat.alfred.inventory import Inventory, inventory_for
+from alfredmat.alfred.inventory import INVENTORY_FILE, Inventory, inventory_for
 from alfredmat.alfred.layout import load_layout
 from alfredmat.alfred.splits import SPLIT_ALIASES, AlfredRoot, Episode
 from alfredmat.alfred.trajectory import Trajectory, TrajectoryError, read_trajectory
@@ -62,7 +62,8 @@ class EvalConfig:
             issued subgoal in the shard columns' encoding (design.md contract).
         expert_nav: "expert" walks to the expert's dead-reckoned poses, "computed" lets the world choose
             (no borrowed cells: what a model gets), "replay" takes the expert's own low-level steps.
-        inventory: the static-object inventory file (default: the root's, built once and cached).
+        inventory: the static-object inventory file (default: the one next to the shards of `shards` or
+            of the run's training shards, else the root's, built once and cached).
         limits: ALFRED's episode bounds.
     """
 
@@ -189,7 +190,7 @@ def run(cfg: EvalConfig, progress: Callable[[int, int], Any] | None = None) -> d
     observations = rundir.path / "observations" if cfg.dump_observations else None
     if observations is not None:
         observations.mkdir(parents=True, exist_ok=True)
-    inventory = inventory_for(ar.root, cfg.inventory)
+    inventory = inventory_for(ar.root, cfg.inventory or shards_inventory(cfg))
     with rundir.appender() as append:
         for i, ep in enumerate(todo):
             try:
@@ -215,6 +216,14 @@ def select_episodes(episodes: list, every: int = 1, limit: int | None = None) ->
     """Every `every`-th episode, then the first `limit` of those."""
     chosen = episodes[::every]
     return chosen[:limit] if limit is not None else chosen
+
+
+def shards_inventory(cfg: EvalConfig) -> str | None:
+    """The inventory the run's shards were made with (SHARDS/inventory.json), so that a model meets the
+    furniture it was trained with even if the root has changed since (say, train unpacked later)."""
+    shards = shards_for(cfg)
+    cand = shards.parent / INVENTORY_FILE if shards is not None else None
+    return str(cand) if cand is not None and cand.is_file() else None
 
 
 def shards_for(cfg: EvalConfig) -> Path | None:
