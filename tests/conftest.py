@@ -72,3 +72,17 @@ def synthetic_shards(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from alfredmat.model.synthetic import write_synthetic_split
 
     return write_synthetic_split(tmp_path_factory.mktemp("synthetic_shards") / "train", n_trajectories=12, seed=0)
+
+
+@pytest.fixture(scope="session")
+def tiny_alfred(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """A generated mini-ALFRED root (alfredmat synth) and its shards, for the grid tests (read only)."""
+    from alfredmat.preprocess.run import PreprocessConfig
+    from alfredmat.preprocess.run import run as preprocess
+    from alfredmat.synth.writer import SynthConfig
+    from alfredmat.synth.writer import run as synth
+
+    base = tmp_path_factory.mktemp("grid-data")
+    synth(SynthConfig(base / "alfred", scenes=4, episodes_per_scene=3, seed=1))
+    preprocess(PreprocessConfig(str(base / "alfred"), str(base / "shards"), workers=1, show_progress=False))
+    return base / "alfred", base / "shards"

@@ -18,20 +18,6 @@ TRAIN = ("--lm", "tiny", "--max-steps", "2", "--batch-size", "2", "--no-progress
 EVAL = ("--limit", "2", "--no-progress")
 
 
-@pytest.fixture(scope="module")
-def tiny_alfred(tmp_path_factory) -> tuple[Path, Path]:
-    """A generated ALFRED root and its shards."""
-    from alfredmat.preprocess.run import PreprocessConfig
-    from alfredmat.preprocess.run import run as preprocess
-    from alfredmat.synth.writer import SynthConfig
-    from alfredmat.synth.writer import run as synth
-
-    base = tmp_path_factory.mktemp("grid-data")
-    synth(SynthConfig(base / "alfred", scenes=4, episodes_per_scene=3, seed=1))
-    preprocess(PreprocessConfig(str(base / "alfred"), str(base / "shards"), workers=1, show_progress=False))
-    return base / "alfred", base / "shards"
-
-
 def _cfg(out: Path, data: tuple[Path, Path], cells: list[dict], **kw) -> GridConfig:
     return GridConfig(str(out), str(data[1]), str(data[0]), cells, (0,), 1, TRAIN, EVAL, show_table=False, **kw)
 

@@ -24,20 +24,6 @@ CELLS = [{"perturb": "none", "alpha": 0, "optimizer": "mat"}, {"perturb": "l,g,s
 LOCAL = SubmititConfig(cluster="local", gpus_per_cell=0, cpus_per_cell=1, wait=True, poll_s=0.2)
 
 
-@pytest.fixture(scope="module")
-def tiny_alfred(tmp_path_factory) -> tuple[Path, Path]:
-    """A generated ALFRED root and its shards."""
-    from alfredmat.preprocess.run import PreprocessConfig
-    from alfredmat.preprocess.run import run as preprocess
-    from alfredmat.synth.writer import SynthConfig
-    from alfredmat.synth.writer import run as synth
-
-    base = tmp_path_factory.mktemp("grid-submitit-data")
-    synth(SynthConfig(base / "alfred", scenes=4, episodes_per_scene=3, seed=1))
-    preprocess(PreprocessConfig(str(base / "alfred"), str(base / "shards"), workers=1, show_progress=False))
-    return base / "alfred", base / "shards"
-
-
 def _cfg(out: Path, data: tuple[Path, Path], cells: list[dict], train=TRAIN) -> GridConfig:
     return GridConfig(str(out), str(data[1]), str(data[0]), cells, (0,), 1, train, EVAL, show_table=False)
 

@@ -10,7 +10,7 @@ plan that never puts anything into a parent-class receptacle found its object th
 These corrections change only the state of objects that exist anyway (open or closed, which receptacle
 holds what), never which objects exist: the furniture is the floor plan's inventory, the same in every
 episode of the scene (alfred/inventory.py). The plan's objectIds name pickupables by their rounded
-position; `resolve_id` maps them to the scene's ids.
+position; `resolve_plan` maps them to the scene's ids, once, at set-up.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import numpy as np
 from alfredmat.alfred.containment import infer_parent
 from alfredmat.alfred.geometry import dead_reckon
 from alfredmat.alfred.layout import Layout
-from alfredmat.alfred.scene import Scene, build_scene, resolve_id, resolve_plan
+from alfredmat.alfred.scene import Scene, build_scene, resolve_plan
 from alfredmat.alfred.trajectory import Trajectory, parse_object_id
 from alfredmat.sim.state import World, world_from_scene
 
@@ -41,16 +41,17 @@ def episode_world(traj: Trajectory, layout: Layout, static_ids: Iterable[str] = 
     lattice; `expert_path=True` adds the cells of the expert's own route, for the expert's replay only
     (a model navigating on them would borrow the expert's route)."""
     scene = build_scene(traj, layout, static_ids, use_evidence=use_evidence)
+    ids = resolve_plan(scene.objects, traj) if use_evidence else {}  # at set-up; the world keeps these ids
     if use_evidence:
-        _carried_contents(traj, scene)
-        _already_placed(traj, scene)
+        _carried_contents(traj, scene, ids)
+        _already_placed(traj, scene, ids)
     w = world_from_scene(traj, scene, expert_cells(traj) if expert_path else frozenset())
     if use_evidence:
-        _open_used_receptacles(traj, scene, w)
+        _open_used_receptacles(traj, scene, w, ids)
     return w
 
 
-def _carried_contents(traj: Trajectory, scene: Scene) -> None:
+def _carried_contents(traj: Trajectory, scene: Scene, ids: dict[str, str]) -> None:
     """Movable-receptacle tasks whose plan never picks the object: it sits in the carried receptacle."""
     if traj.task_type != "pick_and_place_with_movable_recep" or traj.pddl is None:
         return
@@ -59,8 +60,8 @@ def _carried_contents(traj: Trajectory, scene: Scene) -> None:
     if any(target in (p.object_type, p.parent_type) for p in picked):
         return
     carried = next((p for p in picked if p.object_type == mrecep), None)
-    carried_id = resolve_id(scene.objects, carried.object_id) if carried is not None else None
-    if carried_id is None:
+    carried_id = ids.get(carried.object_id) if carried is not None else None
+    if carried_id not in scene.objects:
         return
     holder = scene.objects[carried_id]
     inside = scene.of_type(target)
@@ -69,7 +70,7 @@ def _carried_contents(traj: Trajectory, scene: Scene) -> None:
         nearest.parent = holder.object_id
 
 
-def _already_placed(traj: Trajectory, scene: Scene) -> None:
+def _already_placed(traj: Trajectory, scene: Scene, ids: dict[str, str]) -> None:
     """A solved plan that never puts anything into a parent-class receptacle (it only slices, say):
     the object it touches started in the nearest such receptacle."""
     if traj.pddl is None or not traj.pddl.parent_target or traj.task_type == "look_at_obj_in_light":
@@ -78,20 +79,19 @@ def _already_placed(traj: Trajectory, scene: Scene) -> None:
     puts = [la.receptacle_id for la in traj.low if la.action == "PutObject" and la.receptacle_id]
     if any(parent_cls in rid for rid in puts):
         return
-    ids = [resolve_id(scene.objects, la.object_id) for la in traj.low if la.object_id]
-    touched = [i for i in ids if i in scene.objects and scene.objects[i].object_type == target]
+    named = [ids.get(la.object_id) for la in traj.low if la.object_id]
+    touched = [i for i in named if i in scene.objects and scene.objects[i].object_type == target]
     recs = [o for o in scene.objects.values() if parent_cls in o.object_id and o.receptacle]
     if touched and recs:
         obj = scene.objects[touched[0]]
         obj.parent = min(recs, key=lambda r: float(np.linalg.norm(r.position - obj.position))).object_id
 
 
-def _open_used_receptacles(traj: Trajectory, scene: Scene, w: World) -> None:
+def _open_used_receptacles(traj: Trajectory, scene: Scene, w: World, ids: dict[str, str]) -> None:
     """Open what the plan uses without opening; re-infer parents the plan shows to be wrong."""
     opened: set[str] = set()  # opened (or shown open) at some point so far
     open_now: set[str] = set()  # and not closed since
     moved: set[str] = set()  # picked up already: no longer where the set-up put it
-    ids = resolve_plan(w.objects, traj)
     for la in traj.low:
         oid = ids.get(la.object_id or "")
         rid = ids.get(la.receptacle_id or "")
