@@ -211,3 +211,26 @@ def test_an_empty_fridge_keeps_the_cooled_set() -> None:
     w.detach(oid(w, "Mug"))
     assert interact(w, "OpenObject", fridge) is None and interact(w, "CloseObject", fridge) is None
     assert w.cooled == {"Apple|earlier"}
+
+
+def test_start_cells_that_gen_layouts_misses(alfred_root: Path) -> None:
+    """The figures behind the start-cell join (evaluation.md): missing in 84 of 506 valid trajectories,
+    never more than 7 cells from the lattice; the join puts every start on the world's floor."""
+    ar = AlfredRoot.find(alfred_root)
+    inventory = inventory_for(alfred_root)
+    missing, far = 0, []
+    total = 0
+    for split in SPLITS.values():
+        for task in group_by_task(ar.episodes(split)):
+            traj = read_trajectory(ar.traj_path(split, task))
+            layout = load_layout(str(ar.layouts), traj.scene_num)
+            lattice = {cell_of(x, z) for x, z in layout.reachable}
+            s = cell_of(traj.init_pose.x, traj.init_pose.z)
+            total += 1
+            if s not in lattice:
+                missing += 1
+                far.append(min(abs(a - s[0]) + abs(b - s[1]) for a, b in lattice))
+                world = episode_world(traj, layout, inventory.static_ids(traj.scene_num))
+                assert s in world.floor and len(world.floor - lattice) == far[-1], task
+    print(f"start cell missing from gen/layouts: {missing} of {total}; distance {sorted(far)[-5:]} (largest)")
+    assert total == 506 and missing == 84 and max(far) <= 7

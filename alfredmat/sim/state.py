@@ -131,8 +131,8 @@ def cell_of(x: float, z: float) -> tuple[int, int]:
 
 def floor_cells(layout_xz: np.ndarray, start: Pose) -> frozenset[tuple[int, int]]:
     """gen/layouts' lattice and the start cell, joined to it: the agent stands there, yet the layout
-    misses the start cell in 16% of trajectories (3% not even next to it, up to 7 cells away: measured
-    on train + valid). The join is an L-shaped lattice path (x first) to the nearest layout cell."""
+    misses the start cell in 84 of 506 valid trajectories, up to 7 cells away from it
+    (test_start_cells_that_gen_layouts_misses). The join is an L-shaped lattice path (x first) to the nearest layout cell."""
     cells = {cell_of(float(x), float(z)) for x, z in layout_xz}
     s = cell_of(start.x, start.z)
     if s in cells or not cells:
