@@ -231,6 +231,8 @@ def run_cell(cfg: GridConfig, spec: CellSpec, states: dict[str, str],
     cmds = cell_commands(cfg, spec, resume=resume)
     # a cell finished before (say, under fewer perception profiles) is not retrained; finished evaluations stay
     todo = [not trained] + [not r.exists() for r in eval_results(cfg, spec)]
+    # a trained cell's seconds so far (its training, earlier evaluations): cell.json's figure stays the total
+    before = json.loads((run / "cell.json").read_text()).get("seconds", 0.0) if trained else 0.0
     run.mkdir(parents=True, exist_ok=True)
     grid_dir = Path(cfg.out)
     atomic_write_text(grid_dir / "commands" / f"{spec.name}.sh", "\n".join(shlex.join(c) for c in cmds) + "\n")
@@ -248,10 +250,10 @@ def run_cell(cfg: GridConfig, spec: CellSpec, states: dict[str, str],
                                 stdin=subprocess.DEVNULL, env=child_env(cfg.jobs),
                                 preexec_fn=preexec).returncode
         if rc != 0:
-            _record(run, "failed", f"`{shlex.join(cmd)}` exited {rc}; see {log}", time.time() - t0, spec)
+            _record(run, "failed", f"`{shlex.join(cmd)}` exited {rc}; see {log}", before + time.time() - t0, spec)
             states[spec.name] = "failed"
             return "failed"
-    _record(run, "done", "", time.time() - t0, spec)
+    _record(run, "done", "", before + time.time() - t0, spec)
     states[spec.name] = "done"
     return "done"
 

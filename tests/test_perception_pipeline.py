@@ -131,8 +131,11 @@ def test_grid_evaluates_each_cell_under_each_profile(tiny_alfred, tmp_path) -> N
     cmds = cell_commands(both, spec, resume=True)
     assert len(cmds) == 5 and [c[c.index("--perception") + 1] for c in cmds[3:]] == ["low", "low"]
     assert cell_state(both, spec) == "partial"  # a new profile: the cell is not done
-    assert run_grid(both) == {"hlsm-s0": "done"}
     run_dir = tmp_path / "g" / "cells" / "hlsm-s0"
+    trained_for = json.loads((run_dir / "cell.json").read_text())["seconds"]
+    assert run_grid(both) == {"hlsm-s0": "done"}
+    # cell.json's seconds stay the cell's total: the training's, plus the new evaluations'
+    assert json.loads((run_dir / "cell.json").read_text())["seconds"] >= trained_for
     log = (tmp_path / "g" / "logs" / "hlsm-s0.log").read_text()
     assert log.count("$ alfredmat train") == 1  # no retraining, and the oracle evaluations are kept
     assert log.count("$ alfredmat eval") == 4

@@ -197,6 +197,13 @@ def test_archived_runs_report_the_same_and_are_slim(grid, tmp_path):
         for ep in res["successes"] + res["failures"]:
             ep["actions"] = ["MoveAhead"] * 200
         (d / "eval" / "valid_unseen" / "results.json").write_text(json.dumps(res))
+        for split in ("valid_seen", "valid_unseen"):  # an evaluation under perception noise, with its totals
+            noisy = json.loads((d / "eval" / split / "results.json").read_text())
+            noisy["failures"] += noisy["successes"][:1]
+            noisy["successes"] = noisy["successes"][1:]
+            noisy["perception"] = {"totals": {"missed_fraction": 0.1 * (i + 1)}, "profile": {"name": "low"}}
+            (d / "eval-low" / split).mkdir(parents=True)
+            (d / "eval-low" / split / "results.json").write_text(json.dumps(noisy))
         (d / "metrics.jsonl").write_text("".join(json.dumps(
             {"step": k, "delta_ratio_l": 0.03 * (i % 3 > 0), "delta_ratio_g": 0.03, "delta_ratio_s": 0.03,
              "adv_gain": 0.1 * k, "kl": 1e-3, "loss": 1.0}) + "\n" for k in range(50)))
@@ -204,6 +211,7 @@ def test_archived_runs_report_the_same_and_are_slim(grid, tmp_path):
     archived = archive_runs(rep, tmp_path / "archive")
     assert sorted(a.name for a in archived) == sorted(d.name for d in grid)
     assert not any((a / "metrics.jsonl").exists() for a in archived)
+    assert rep.robustness is not None and all((a / "eval-low" / "valid_seen" / "results.json").is_file() for a in archived)
     files1 = write_report(rep, tmp_path / "r1")
     files2 = write_report(build_report(archived), tmp_path / "r2")
     for a, b in zip(files1, files2):
