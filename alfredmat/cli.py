@@ -31,7 +31,7 @@ AdvImpl = Literal["auto", "fused", "naive"]  # alfredmat.adversarial.IMPLS
 AdvStep = Literal["literal", "scaled"]  # alfredmat.adversarial.STEPS
 TrainDevice = Literal["auto", "cpu", "cuda"]  # TrainConfig.device
 Device = Literal["cpu", "cuda"]  # eval, viz
-Policy = Literal["model", "expert"]  # alfredmat.sim.evaluate.POLICIES
+Policy = Literal["model", "expert"]  # alfredmat.evaluate.job.POLICIES
 ExpertNav = Literal["expert", "computed", "replay"]  # alfredmat.sim.expert.EXPERT_NAV
 Launcher = Literal["local", "submitit"]
 Cluster = Literal["slurm", "local"]
@@ -410,10 +410,10 @@ def eval_(
 
     from alfredmat.alfred.perception import eval_dir_name, load_profile
     from alfredmat.alfred.splits import SPLIT_ALIASES, AlfredRootError
-    from alfredmat.sim.evaluate import EvalConfig
-    from alfredmat.sim.evaluate import run as run_eval
-    from alfredmat.sim.metrics import headline
-    from alfredmat.sim.records import RunDirError
+    from alfredmat.evaluate.job import EvalConfig
+    from alfredmat.evaluate.job import run as run_eval
+    from alfredmat.evaluate.metrics import headline
+    from alfredmat.evaluate.records import RunDirError
     from alfredmat.util.progress import progress_bar
 
     try:
@@ -478,7 +478,7 @@ def viz(
     """
     from alfredmat.alfred.splits import AlfredRootError
     from alfredmat.alfred.trajectory import TrajectoryError
-    from alfredmat.sim.records import RunDirError
+    from alfredmat.evaluate.records import RunDirError
     from alfredmat.viz import VizConfig
     from alfredmat.viz import run as run_viz
 
@@ -510,7 +510,7 @@ def bench_eval(
 ) -> None:
     """Time the evaluation of a whole split in the symbolic world (episodes/s, SR, GC), per perception profile."""
     from alfredmat.alfred.splits import AlfredRootError
-    from alfredmat.sim.bench import bench_eval as bench
+    from alfredmat.evaluate.bench import bench_eval as bench
 
     try:
         r = bench(alfred_root, split, run_dir=run, perception=split_list(perception), every=every,

@@ -58,8 +58,8 @@ def _train(cfg: DemoConfig, shards: Path, run_dir: Path, perturb: str) -> None:
 
 
 def _evaluate(root: Path, run_dir: Path, split: str) -> dict:
-    from alfredmat.sim.evaluate import EvalConfig
-    from alfredmat.sim.evaluate import run as evaluate
+    from alfredmat.evaluate.job import EvalConfig
+    from alfredmat.evaluate.job import run as evaluate
 
     return evaluate(EvalConfig(str(root), split, str(run_dir / "eval" / split), "model", run=str(run_dir)))
 

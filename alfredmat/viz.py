@@ -247,8 +247,8 @@ class VizConfig:
 def eval_config(cfg: VizConfig):
     """The EvalConfig to re-run with, and the episodes.jsonl to check against (None: nothing recorded)."""
     from alfredmat.alfred.splits import SPLIT_ALIASES
+    from alfredmat.evaluate.job import EvalConfig
     from alfredmat.sim.episode import Limits
-    from alfredmat.sim.evaluate import EvalConfig
     from alfredmat.sim.recording import RecordingError
 
     if cfg.eval_dir:
@@ -288,7 +288,7 @@ def run(cfg: VizConfig) -> dict[str, Any]:
     """Re-run the episode with recording, check it, write the video and the summary; returns what was done."""
     from alfredmat.alfred.inventory import inventory_for
     from alfredmat.alfred.splits import AlfredRoot
-    from alfredmat.sim.evaluate import evaluate_episode
+    from alfredmat.evaluate.job import evaluate_episode
     from alfredmat.sim.recording import Recorder, RecordingError, check, find_episode, recorded_line
 
     t0 = time.perf_counter()

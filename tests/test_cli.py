@@ -58,7 +58,7 @@ def test_every_train_flag_sets_one_config_field_with_its_default() -> None:
 
 def test_choices_are_the_jobs_own() -> None:
     from alfredmat.adversarial import IMPLS, OPTIMIZERS, STEPS
-    from alfredmat.sim.evaluate import POLICIES
+    from alfredmat.evaluate.job import POLICIES
     from alfredmat.sim.expert import EXPERT_NAV
 
     def values(alias) -> set[str]:

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from alfredmat.evaluate.job import EvalConfig, run
 from alfredmat.evaluate.teacher_forced import per_type_scores
-from alfredmat.sim.evaluate import EvalConfig, run
 
 
 @pytest.fixture(scope="module")

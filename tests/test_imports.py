@@ -12,11 +12,8 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
-import pytest
-
 PACKAGE = Path(__file__).resolve().parents[1] / "alfredmat"
-# sim → evaluate / train / model: the evaluation job still lives in alfredmat/sim/evaluate.py.
-PENDING = {("sim", "evaluate"), ("sim", "train"), ("sim", "model")}
+PENDING: set[tuple[str, str]] = set()  # (unit, unit) imports still to be removed
 
 
 def _unit(module: str) -> str | None:
@@ -98,14 +95,12 @@ def test_the_command_line_starts_without_torch() -> None:
 
 
 def test_no_import_cycle_but_the_pending_one() -> None:
-    """Without sim's imports of the evaluation job (issue 17 item 1), the units form no cycle: no other
-    cycle has been introduced."""
+    """Without the imports still pending removal (none now), the units form no cycle."""
     edges = _layered(_imports())
     edges["sim"] = {v for v in edges.get("sim", set()) if ("sim", v) not in PENDING}
     assert _cycles(edges) == []
 
 
-@pytest.mark.xfail(strict=True, reason="issue 17 item 1, pending")
 def test_the_world_imports_no_job() -> None:
     """alfredmat.sim is the world: it imports nothing from evaluate, train or model (and so no cycle)."""
     edges = _layered(_imports())

@@ -12,9 +12,9 @@ import pyarrow.parquet as pq
 import pytest
 from test_report import make_run
 
+from alfredmat.evaluate.job import EvalConfig, run
 from alfredmat.preprocess.run import PreprocessConfig
 from alfredmat.preprocess.run import run as preprocess
-from alfredmat.sim.evaluate import EvalConfig, run
 
 
 def _subgoals(split_dir: Path) -> list[dict]:

@@ -17,9 +17,9 @@ from alfredmat.alfred.layout import load_layout
 from alfredmat.alfred.splits import AlfredRoot, group_by_task
 from alfredmat.alfred.trajectory import read_trajectory
 from alfredmat.cli import app
+from alfredmat.evaluate.job import EvalConfig, run
 from alfredmat.sim.calibrate import interaction_offsets
 from alfredmat.sim.episode import Limits, Runner
-from alfredmat.sim.evaluate import EvalConfig, run
 from alfredmat.sim.expert import ExpertPolicy, expert_subgoals
 from alfredmat.sim.export import metadata
 from alfredmat.sim.goals import Targets, WrapperSets, goal_conditions
@@ -208,7 +208,7 @@ def test_expert_replay_train_is_perfect(alfred_root_train: Path, tmp_path: Path)
 
 def test_every_kth_episode_spreads_over_the_split(alfred_root: Path) -> None:
     from alfredmat.alfred.splits import AlfredRoot
-    from alfredmat.sim.evaluate import select_episodes
+    from alfredmat.evaluate.job import select_episodes
 
     eps = AlfredRoot.find(str(alfred_root)).episodes("valid_unseen")
     sub = select_episodes(eps, every=2)

@@ -13,7 +13,7 @@ from sim_helpers import oid, runner
 from typer.testing import CliRunner
 
 from alfredmat.cli import app
-from alfredmat.sim.evaluate import EvalConfig, run
+from alfredmat.evaluate.job import EvalConfig, run
 from alfredmat.sim.loop import run_episode
 from alfredmat.sim.policy import STOP_SUBGOAL, EpisodeContext, Subgoal
 from alfredmat.sim.recording import Recorder
@@ -55,7 +55,7 @@ def test_summary_names_every_subgoal(expert_eval: Path, alfred_root: Path) -> No
     from alfredmat.alfred.inventory import inventory_for
     from alfredmat.alfred.splits import AlfredRoot
     from alfredmat.alfred.trajectory import read_trajectory
-    from alfredmat.sim.evaluate import evaluate_episode
+    from alfredmat.evaluate.job import evaluate_episode
     from alfredmat.sim.expert import expert_subgoals
 
     ar = AlfredRoot.find(alfred_root)

@@ -18,8 +18,8 @@ from alfredmat.alfred.layout import load_layout
 from alfredmat.alfred.splits import AlfredRoot, group_by_task
 from alfredmat.alfred.trajectory import read_trajectory
 from alfredmat.alfred.vocab import PICKUPABLE
+from alfredmat.evaluate.job import EvalConfig, run
 from alfredmat.sim.actions import interact
-from alfredmat.sim.evaluate import EvalConfig, run
 from alfredmat.sim.loop import run_episode
 from alfredmat.sim.policy import STOP_SUBGOAL, EpisodeContext, Observation
 from alfredmat.sim.setup import episode_world, expert_cells

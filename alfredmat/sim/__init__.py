@@ -1,2 +1,3 @@
 """The symbolic ALFRED world: THOR's interaction rules, lattice navigation, ALFRED's goal conditions,
-an expert replay policy and the SR / GC / PLW evaluation (no simulator, no torch)."""
+the episode runner, an expert replay policy and the policy protocol (no simulator, no torch; the
+evaluation job that runs it over a split is `alfredmat.evaluate`)."""

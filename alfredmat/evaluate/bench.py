@@ -12,8 +12,8 @@ import tempfile
 import time
 from typing import Any
 
-from alfredmat.sim.evaluate import EvalConfig, run
-from alfredmat.sim.metrics import headline
+from alfredmat.evaluate.job import EvalConfig, run
+from alfredmat.evaluate.metrics import headline
 
 
 def bench_eval(alfred_root: str, split: str = "unseen", expert_nav: str = "expert",

@@ -22,14 +22,14 @@ from alfredmat.alfred.layout import load_layout
 from alfredmat.alfred.perception import PerceptionProfile, load_profile
 from alfredmat.alfred.splits import SPLIT_ALIASES, AlfredRoot, Episode
 from alfredmat.alfred.trajectory import Trajectory, TrajectoryError, read_trajectory
+from alfredmat.evaluate.metrics import results
+from alfredmat.evaluate.records import RunDir
 from alfredmat.sim.episode import Limits, Runner
 from alfredmat.sim.expert import EXPERT_NAV, ExpertPolicy
 from alfredmat.sim.export import metadata, state_record
 from alfredmat.sim.goals import Targets, WrapperSets, goal_conditions
 from alfredmat.sim.loop import run_episode
-from alfredmat.sim.metrics import results
 from alfredmat.sim.policy import EpisodeContext, Policy
-from alfredmat.sim.records import RunDir
 from alfredmat.sim.setup import episode_world
 from alfredmat.sim.state import World
 from alfredmat.util.io import atomic_write_text
