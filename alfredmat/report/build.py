@@ -1,0 +1,97 @@
+"""Building a report from run directories and writing it: the package's entry points."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from alfredmat.report.plots import plot_alpha, plot_noise, plot_sr
+from alfredmat.report.render import render_csv, render_markdown, render_robustness_csv, render_tex
+from alfredmat.report.robustness import build_robustness
+from alfredmat.report.runs import SPLITS, Condition, ReportError, Run, read_run
+from alfredmat.report.stats import Report, boot_indices, row_stats
+from alfredmat.util.io import atomic_write_text
+
+FORMATS = ("md", "csv", "tex")
+
+
+def _sort_key(c: Condition) -> tuple:
+    return (c.perturb != "none", c.step != "literal", c.perturb != "l,g,s", c.optimizer != "mat", -len(c.perturb), c.perturb,
+            c.alpha, c.epsilon)
+
+
+def build_report(run_dirs: list[str | Path]) -> Report:
+    """Read the runs and compute every table; a pure function of the directories' files.
+
+    A directory that cannot be read (a cell still training, a broken results file) is left out and
+    named in `skipped`, so a report of a running grid shows the finished cells.
+    """
+    runs, skipped = [], []
+    for d in run_dirs:
+        try:
+            runs.append(read_run(d))
+        except ReportError as e:
+            skipped.append(str(e))
+    if run_dirs and not runs:
+        raise ReportError(f"no readable run directory ({skipped[0]}" + (f", and {len(skipped) - 1} more)"
+                                                                       if len(skipped) > 1 else ")"))
+    splits = [s for s in SPLITS if any(s in r.splits for r in runs)]
+    for r in runs:  # e.g. a cell evaluated on seen but not yet on unseen: one run, not one split, goes
+        missing = ", ".join(f"eval/{s}/results.json" for s in splits if s not in r.splits)
+        if missing:
+            skipped.append(f"{r.path}: no {missing}")
+    runs = [r for r in runs if all(s in r.splits for s in splits)]
+    groups: dict[Condition, list[Run]] = {}
+    for r in sorted(runs, key=lambda r: (r.path, r.seed)):
+        groups.setdefault(r.condition, []).append(r)
+    keys = {s: sorted(set.intersection(*(set(r.splits[s].success) for r in runs))) for s in splits}
+    idx = {s: boot_indices(len(keys[s])) for s in splits if keys[s]}
+    base = next((g for c, g in groups.items() if c.perturb == "none"), None)
+    rows = [row_stats(c, groups[c], base, splits, keys, idx) for c in sorted(groups, key=_sort_key)]
+    best = {}
+    for s in splits:
+        for m in ("SR", "GC"):
+            if rows and s in idx:
+                top = max(r.cells[s][m].mean for r in rows)
+                best[(s, m)] = {r.condition for r in rows if r.cells[s][m].mean >= top - 1e-12}
+    all_keys = sorted(set().union(*(r.settings for r in runs))) if runs else []
+    values = {k: {r.settings.get(k, "—") for r in runs} for k in all_keys}
+    shared = {k: next(iter(v)) for k, v in values.items() if len(v) == 1}
+    rep = Report(rows, {s: len(keys[s]) for s in splits}, best, shared, [k for k, v in values.items() if len(v) > 1],
+                 skipped)
+    rep.robustness = build_robustness(rep)
+    return rep
+
+
+def archive_runs(rep: Report, dest: str | Path) -> list[Path]:
+    """Slim, committable copies of the report's runs (`alfredmat.archive`), read back like the originals."""
+    from alfredmat.archive import archive_run
+
+    runs = [r for row in rep.rows for r in row.runs]
+    return [archive_run(Path(r.path), Path(dest), r.diagnostics) for r in runs]
+
+
+def write_report(rep: Report, out: str | Path, formats: tuple[str, ...] = FORMATS) -> list[Path]:
+    """Write a built report (`build_report`) in the given formats and its plots; returns the files."""
+    bad = [f for f in formats if f not in FORMATS]
+    if bad:
+        raise ReportError(f"unknown format {bad[0]!r} (choose from {', '.join(FORMATS)})")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    renderers = {"md": render_markdown, "csv": render_csv, "tex": render_tex}
+    for f in formats:
+        p = out / f"report.{f}"
+        atomic_write_text(p, renderers[f](rep))
+        written.append(p)
+    for name, plot in (("sr.png", plot_sr), ("alpha.png", plot_alpha)):
+        if plot(rep, out / name):
+            written.append(out / name)
+    if rep.robustness is not None:
+        if "csv" in formats:
+            atomic_write_text(out / "robustness.csv", render_robustness_csv(rep.robustness))
+            written.append(out / "robustness.csv")
+        if plot_noise(rep.robustness, out / "noise.png"):
+            written.append(out / "noise.png")
+    return written
+
+

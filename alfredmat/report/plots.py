@@ -1,0 +1,123 @@
+"""The report's figures: sr.png (every row), alpha.png (the α sweep, Fig. 4) and noise.png (robustness)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from alfredmat.report.robustness import Robustness
+from alfredmat.report.runs import SPLIT_NAMES, SPLITS
+from alfredmat.report.stats import Report
+
+
+def _save_figure(fig, path: Path) -> None:
+    """Every plot's ending: laid out, written without the matplotlib version (byte-stable PNGs), closed."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, metadata={"Software": None})
+    plt.close(fig)
+
+
+def plot_alpha(rep: Report, path: Path) -> bool:
+    """Fig. 4 analog: SR (and GC beside it) against α for MAT on δ={l,g,s}, one line per split and
+    step rule, std error bars, the HLSM baseline dashed; False if there is no α sweep."""
+    sweep = [r for r in rep.rows if r.condition.perturb == "l,g,s" and r.condition.optimizer == "mat"]
+    steps = sorted({r.condition.step for r in sweep})
+    if len({r.condition.alpha for r in sweep}) < 2:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), dpi=120)
+    base = next((r for r in rep.rows if r.condition.perturb == "none"), None)
+    palette = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, metric in zip(axes, ("SR", "GC")):
+        colours = iter(palette)
+        for split, marker in (("valid_unseen", "o"), ("valid_seen", "s")):
+            if split not in rep.episodes:
+                continue
+            for step in steps:
+                rows = sorted((r for r in sweep if r.condition.step == step), key=lambda r: r.condition.alpha)
+                colour = next(colours)
+                label = SPLIT_NAMES[split] + (f" ({step} step)" if len(steps) > 1 else "")
+                ax.errorbar([r.condition.alpha for r in rows], [100 * r.cells[split][metric].mean for r in rows],
+                            yerr=[100 * r.cells[split][metric].std for r in rows], marker=marker, capsize=3,
+                            color=colour, label=label)
+            if base is not None:
+                ax.axhline(100 * base.cells[split][metric].mean, ls="--", lw=1, color=colour,
+                           label=f"HLSM, {SPLIT_NAMES[split]}")
+        ax.set_xlabel("α (adversarial steps)")
+        ax.set_ylabel(f"{metric} (%)")
+        ax.set_xticks(sorted({r.condition.alpha for r in sweep}))
+        ax.grid(alpha=0.3)
+        ax.set_title(f"{metric} against α (mean ± std over seeds)", fontsize=10)
+    axes[0].legend(fontsize=7)
+    _save_figure(fig, path)
+    return True
+
+
+def plot_sr(rep: Report, path: Path) -> bool:
+    """SR and GC of every row on each split, mean ± std over seeds (bar charts, one panel per
+    metric: at small scale SR sits near zero and GC carries the signal); False if there is nothing."""
+    splits = [s for s in SPLITS if s in rep.episodes]
+    if not rep.rows or not splits:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(max(8, 1.6 * len(rep.rows) + 3), 4.2), dpi=120)
+    x = np.arange(len(rep.rows))
+    width = 0.8 / len(splits)
+    for ax, metric, title in zip(axes, ("SR", "GC"), ("Success rate", "Goal conditions")):
+        for k, split in enumerate(splits):
+            mean = [100 * r.cells[split][metric].mean for r in rep.rows]
+            std = [100 * r.cells[split][metric].std for r in rep.rows]
+            ax.bar(x + (k - (len(splits) - 1) / 2) * width, mean, width, yerr=std, capsize=3,
+                   label=SPLIT_NAMES[split])
+        ax.set_xticks(x)
+        ax.set_xticklabels([r.condition.label for r in rep.rows], rotation=25, ha="right", fontsize=7)
+        ax.set_ylabel(f"{metric} (%)")
+        ax.set_title(f"{title} (mean ± std over seeds)", fontsize=10)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    _save_figure(fig, path)
+    return True
+
+
+def plot_noise(rob: Robustness, path: Path) -> bool:
+    """noise.png: SR and GC against the perception profile (oracle → high), one line per row, mean ± std
+    over seeds, HLSM dashed; valid unseen (else the first split); False when there is nothing to draw."""
+    split = "valid_unseen" if "valid_unseen" in rob.splits else (rob.splits[0] if rob.splits else None)
+    if split is None:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), dpi=120)
+    x = np.arange(len(rob.profiles))
+    for ax, metric in zip(axes, ("SR", "GC")):
+        for i, row in enumerate(rob.rows):
+            pts = [(k, rob.cells[(split, p, i)][metric]) for k, p in enumerate(rob.profiles) if (split, p, i) in rob.cells]
+            if not pts:
+                continue
+            base = row.condition.perturb == "none"
+            ax.errorbar([k for k, _ in pts], [100 * c.mean for _, c in pts], yerr=[100 * c.std for _, c in pts],
+                        marker="o", capsize=3, ls="--" if base else "-", color="black" if base else None,
+                        label=row.condition.label)
+        ax.set_xticks(x)
+        ax.set_xticklabels(rob.profiles)
+        ax.set_xlabel("perception profile (noise rises to the right)")
+        ax.set_ylabel(f"{metric} (%)")
+        ax.grid(alpha=0.3)
+        ax.set_title(f"{metric} against perception noise, {SPLIT_NAMES[split]} (mean ± std over seeds)", fontsize=9)
+    axes[0].legend(fontsize=7)
+    _save_figure(fig, path)
+    return True

@@ -1,0 +1,104 @@
+"""The robustness table: each row's SR / GC under each perception profile.
+
+A run's oracle evaluation is `eval/<split>/results.json`, its evaluation under profile P
+`eval-P/<split>/results.json` (`alfredmat eval --perception P`, or `alfredmat grid --eval-perception ...`).
+For every row and profile the runs' seeds give mean ± std and the seed-paired difference to the HLSM
+baseline at the same profile (the statistics of the main table, on the episodes every run at that profile
+has); the measured noise of each profile (results.json's `perception`) is kept beside, so that a table is
+never read without what its noise did. Rendered by `render`, drawn by `plots`.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from alfredmat.alfred.perception import PROFILE_ORDER
+from alfredmat.report.runs import SPLITS, ReportError, Run, profile_dirs, read_results
+from alfredmat.report.stats import Cell, Report, Row, boot_indices, cells_of, paired_delta
+
+NOISE_KEYS = ("missed_fraction", "confused_fraction", "spurious_per_episode", "depth_shift_m_mean")
+
+
+@dataclass
+class Robustness:
+    """Per split, profile and row: the cells (SR, GC) and the difference to the baseline."""
+
+    profiles: list[str]
+    splits: list[str]
+    cells: dict[tuple[str, str, int], dict[str, Cell]]  # (split, profile, row index) → metric → cell
+    delta: dict[tuple[str, str, int], dict[str, tuple[float, float, float, float]]]
+    episodes: dict[tuple[str, str], int]  # (split, profile) → common episodes
+    noise: dict[str, dict[str, float]]  # profile → measured noise (mean over the runs' results.json)
+    rows: list[Row]
+
+
+def _order(names: set[str]) -> list[str]:
+    return [p for p in PROFILE_ORDER if p in names] + sorted(names - set(PROFILE_ORDER))
+
+
+def build_robustness(rep: Report) -> Robustness | None:
+    """The robustness table of a built report; None when no run was evaluated under a noisy profile."""
+    found: dict[tuple[int, int], dict[str, Path]] = {}
+    for i, row in enumerate(rep.rows):
+        for j, r in enumerate(row.runs):
+            found[(i, j)] = profile_dirs(r.path)
+    names = set().union(*found.values()) if found else set()
+    if names <= {"oracle"}:
+        return None
+    profiles = _order(names)
+    splits = [s for s in SPLITS if s in rep.episodes]
+    rob = Robustness(profiles, splits, {}, {}, {}, {}, rep.rows)
+    base_i = next((i for i, row in enumerate(rep.rows) if row.condition.perturb == "none"), None)
+    for prof in profiles:
+        rob.noise[prof] = _measured_noise([d[prof] for d in found.values() if prof in d], splits)
+        for split in splits:
+            runs = {i: _at(row.runs, [found[(i, j)] for j in range(len(row.runs))], prof, split)
+                    for i, row in enumerate(rep.rows)}
+            runs = {i: rs for i, rs in runs.items() if rs}
+            if not runs:
+                continue
+            keys = sorted(set.intersection(*(set(r.splits[split].success) for rs in runs.values() for r in rs)))
+            if not keys:
+                continue
+            idx = boot_indices(len(keys))
+            rob.episodes[(split, prof)] = len(keys)
+            for i, rs in runs.items():
+                rob.cells[(split, prof, i)] = cells_of(rs, split, keys, idx)
+                if base_i is not None and base_i in runs and i != base_i:
+                    rob.delta[(split, prof, i)] = paired_delta(rs, runs[base_i], split, keys, idx)
+    return rob
+
+
+def _at(runs: list[Run], dirs: list[dict[str, Path]], prof: str, split: str) -> list[Run]:
+    """The row's runs with their outcomes under `prof` (all seeds, or none when one lacks it)."""
+    out = []
+    for r, d in zip(runs, dirs):
+        res = d.get(prof, Path("/nonexistent")) / split / "results.json"
+        if not res.is_file():
+            return []
+        out.append(replace(r, splits={split: read_results(res)}))
+    return out
+
+
+def _measured_noise(dirs: list[Path], splits: list[str]) -> dict[str, float]:
+    """What the profile's noise did, averaged over its evaluations' results.json `perception` totals."""
+    vals: dict[str, list[float]] = {k: [] for k in NOISE_KEYS}
+    for d in dirs:
+        for split in splits:
+            f = d / split / "results.json"
+            if not f.is_file():
+                continue
+            try:
+                totals = (json.loads(f.read_text()).get("perception") or {}).get("totals") or {}
+            except json.JSONDecodeError as e:
+                raise ReportError(f"{f}: cannot read ({e})") from None
+            for k in NOISE_KEYS:
+                if k in totals:
+                    vals[k].append(float(totals[k]))
+    return {k: float(np.mean(v)) for k, v in vals.items() if v}
+
+

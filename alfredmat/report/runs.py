@@ -1,0 +1,212 @@
+"""Reading run directories: a training run's config.toml, its evaluations' results.json (eval/<split>/,
+and eval-<profile>/<split>/ under perception noise) and MAT's diagnostics, into `Run`s.
+
+Everything the report knows about a run comes through here; the statistics never open a file.
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from alfredmat.defaults import DEFAULT_EPSILON_RATIO
+
+SPLITS = ("valid_unseen", "valid_seen")
+SPLIT_NAMES = {"valid_unseen": "valid unseen", "valid_seen": "valid seen"}
+
+
+class ReportError(ValueError):
+    """A run directory that cannot be reported."""
+
+
+@dataclass(frozen=True)
+class Condition:
+    """What distinguishes a table row: the perturbation set, the optimiser, α, the step rule and ε's ratio."""
+
+    perturb: str
+    optimizer: str
+    alpha: int
+    step: str = "literal"  # literal: the paper's unit step (default); scaled: η × unit direction
+    epsilon: str = ""  # ε of the run when it is not the default ratio ("r=0.03", "abs=1"), else ""
+
+    @property
+    def label(self) -> str:
+        """Row label in the paper's vocabulary."""
+        if self.perturb == "none":
+            return "HLSM (no perturbation)"
+        opt = {"mat": "MAT", "villa": "VILLA update", "reference": "MAT (reference code)",
+               "rdrop": "R-Drop control (no adversary)"}.get(self.optimizer, self.optimizer)
+        eta = ", η-scaled step" if self.step == "scaled" else ""
+        eps = f", ε {self.epsilon}" if self.epsilon else ""
+        return f"{opt} δ={{{self.perturb}}} α={self.alpha}{eta}{eps}"
+
+
+@dataclass
+class SplitOutcome:
+    """Per-episode outcomes of one run on one split, keyed by (trial, repeat_idx)."""
+
+    success: dict[tuple[str, int], float]
+    completed: dict[tuple[str, int], float]
+    total: dict[tuple[str, int], float]
+    task_type: dict[tuple[str, int], str]
+    f1: dict[str, float] = field(default_factory=dict)
+    f1_support: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass
+class Run:
+    """One run directory's condition, seed and outcomes."""
+
+    path: str
+    condition: Condition
+    seed: int
+    splits: dict[str, SplitOutcome]
+    settings: dict[str, str] = field(default_factory=dict)
+    diagnostics: dict[str, float] = field(default_factory=dict)  # MAT's, from metrics.jsonl (`read_diagnostics`)
+
+
+DIAGNOSTICS = ("delta_ratio_l", "delta_ratio_g", "delta_ratio_s", "adv_gain", "kl")
+
+
+def _find(d: dict, key: str, default=None):
+    """A key anywhere in a nested config (the config is nested by concern)."""
+    if key in d:
+        return d[key]
+    for v in d.values():
+        if isinstance(v, dict):
+            got = _find(v, key, None)
+            if got is not None:
+                return got
+    return default
+
+
+# Settings that name the row or the seed, or that say where things were, not how they were made.
+_NOT_SETTINGS = {"out", "seed", "progress", "data.shards", "data.workers", "adversarial.perturb",
+                 "adversarial.alpha", "adversarial.optimizer", "adversarial.literal_step", "adversarial.step",
+                 "adversarial.epsilon_ratio", "adversarial.epsilon"}
+_EVAL_SETTINGS = ("policy", "every", "limit", "sample", "max_subgoals", "expert_nav")
+
+
+def _flatten(d: dict, prefix: str = "") -> dict[str, str]:
+    out: dict[str, str] = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = ",".join(map(str, v)) if isinstance(v, list) else str(v)
+    return out
+
+
+def _settings(cfg: dict, run_dir: Path) -> dict[str, str]:
+    """The run's training settings (flattened config.toml) and its evaluation's subset options."""
+    flat = {k: v for k, v in _flatten(cfg).items() if k not in _NOT_SETTINGS and not k.startswith("record.")}
+    ev = run_dir / "eval" / "valid_unseen" / "config.toml"
+    if ev.is_file():
+        try:
+            eval_cfg = tomllib.loads(ev.read_text())
+        except tomllib.TOMLDecodeError as e:
+            raise ReportError(f"{ev}: cannot read ({e})") from None
+        flat.update({f"eval.{k}": str(eval_cfg[k]) for k in _EVAL_SETTINGS if k in eval_cfg})
+    return flat
+
+
+def _norm_perturb(value) -> str:
+    if isinstance(value, (list, tuple)):
+        value = ",".join(value)
+    letters = set(str(value).replace(",", "").replace(" ", "")) if value != "none" else set()
+    ordered = [c for c in "lgs" if c in letters]
+    return ",".join(ordered) if ordered else "none"
+
+
+def read_run(run_dir: str | Path) -> Run:
+    """Read one run directory; raises ReportError naming the file and the reason."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise ReportError(f"{run_dir}: not a run directory")
+    cfg_path = run_dir / "config.toml"
+    try:
+        cfg = tomllib.loads(cfg_path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise ReportError(f"{cfg_path}: cannot read ({e})") from None
+    perturb = _norm_perturb(_find(cfg, "perturb", "none"))
+    adv = cfg.get("adversarial", {})
+    optimizer = adv.get("optimizer", "mat")
+    step = adv.get("step", "literal" if adv.get("literal_step", False) else "scaled")  # older runs: literal_step
+    cond = Condition(perturb, str(optimizer) if perturb != "none" else "-",
+                     int(_find(cfg, "alpha", 0)) if perturb != "none" else 0, step if perturb != "none" else "literal",
+                     _epsilon_label(adv) if perturb != "none" else "")
+    splits = {}
+    for split in SPLITS:
+        res = run_dir / "eval" / split / "results.json"
+        if res.exists():
+            splits[split] = read_results(res)
+    if not splits:
+        raise ReportError(f"{run_dir}: no eval/<split>/results.json")
+    diagnostics = read_diagnostics(run_dir / "metrics.jsonl")
+    archived = run_dir / "diagnostics.json"  # an archived run (`alfredmat.archive`) keeps the figures, not the steps
+    if not diagnostics and archived.is_file():
+        data = json.loads(archived.read_text())
+        diagnostics = {k: float(v) for k, v in data.items() if k in DIAGNOSTICS or k == "steps"}
+    return Run(str(run_dir), cond, int(_find(cfg, "seed", 0)), splits, _settings(cfg, run_dir), diagnostics)
+
+
+def _epsilon_label(adv: dict) -> str:
+    """'' for the default relative ε, else what the run used (runs before the ratio: their absolute ε)."""
+    if "epsilon_ratio" not in adv:
+        return f"abs={adv['epsilon']:g}" if "epsilon" in adv else ""
+    if adv.get("epsilon", 0.0):
+        return f"abs={adv['epsilon']:g}"
+    r = float(adv["epsilon_ratio"])
+    return "" if abs(r - DEFAULT_EPSILON_RATIO) < 1e-12 else f"r={r:g}"
+
+
+def read_diagnostics(path: Path, tail: float = 0.1) -> dict[str, float]:
+    """MAT's diagnostics (DIAGNOSTICS) averaged over the last `tail` fraction of a run's steps; {} without them."""
+    if not path.is_file():
+        return {}
+    rows = []
+    for line in path.read_text().splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue  # a line cut by a crash
+    rows = [r for r in rows if all(k in r for k in DIAGNOSTICS)]
+    if not rows:
+        return {}
+    last = rows[-max(1, int(round(len(rows) * tail))):]
+    return {k: float(np.mean([r[k] for r in last])) for k in DIAGNOSTICS} | {"steps": float(len(rows))}
+
+
+def read_results(path: Path) -> SplitOutcome:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise ReportError(f"{path}: cannot read ({e})") from None
+    out = SplitOutcome({}, {}, {}, {})
+    for name, ok in (("successes", 1.0), ("failures", 0.0)):
+        for ep in data.get(name, []):
+            key = (str(ep["trial"]), int(ep["repeat_idx"]))
+            out.success[key] = ok
+            out.completed[key] = float(ep["completed_goal_conditions"])
+            out.total[key] = float(ep["total_goal_conditions"])
+            out.task_type[key] = str(ep.get("type", ""))
+    out.f1 = {k: float(v) for k, v in (data.get("per_subgoal_f1") or {}).items()}
+    f1_file = path.parent / "f1.json"
+    if f1_file.is_file():
+        per_type = json.loads(f1_file.read_text()).get("per_type", {})
+        out.f1_support = {k: int(v.get("support", 0)) for k, v in per_type.items()}
+    return out
+
+
+def profile_dirs(run_dir: str | Path) -> dict[str, Path]:
+    """Profile name → the run's evaluation directory under it (eval/ is the oracle's)."""
+    run_dir = Path(run_dir)
+    out = {"oracle": run_dir / "eval"} if (run_dir / "eval").is_dir() else {}
+    for d in sorted(run_dir.glob("eval-*")):
+        if d.is_dir():
+            out[d.name.removeprefix("eval-")] = d
+    return out
