@@ -19,6 +19,7 @@ def make_run(root: Path, name: str, perturb: str, alpha: int, seed: int, success
     """A run directory with config.toml and valid_seen/valid_unseen results in ALFRED's layout."""
     d = root / name
     (d / "eval").mkdir(parents=True)
+    alpha = alpha if perturb != "none" else 7  # what train writes for the baseline (its default α; α >= 1 always)
     (d / "config.toml").write_text(
         f'seed = {seed}\nepochs = 1\n[lm]\nname = "{lm}"\n[adversarial]\nperturb = "{perturb}"\nalpha = {alpha}\n'
         f'optimizer = "{optimizer}"\nstep = "{"literal" if literal else "scaled"}"\n[record]\nargv = "train --seed {seed}"\n')  # train's config.toml layout

@@ -1,5 +1,6 @@
-"""Reading run directories: a training run's config.toml, its evaluations' results.json (eval/<split>/,
-and eval-<profile>/<split>/ under perception noise) and MAT's diagnostics, into `Run`s.
+"""Reading run directories: a training run's config.toml (through train's own loader), its evaluations'
+results.json (eval/<split>/, and eval-<profile>/<split>/ under perception noise) and MAT's diagnostics,
+into `Run`s.
 
 Everything the report knows about a run comes through here; the statistics never open a file.
 """
@@ -13,7 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
+from alfredmat.adversarial import AdversarialConfig
 from alfredmat.defaults import DEFAULT_EPSILON_RATIO
+from alfredmat.train.config import config_from_dict, flatten, read_config_file
 
 SPLITS = ("valid_unseen", "valid_seen")
 SPLIT_NAMES = {"valid_unseen": "valid unseen", "valid_seen": "valid seen"}
@@ -72,18 +75,6 @@ class Run:
 DIAGNOSTICS = ("delta_ratio_l", "delta_ratio_g", "delta_ratio_s", "adv_gain", "kl")
 
 
-def _find(d: dict, key: str, default=None):
-    """A key anywhere in a nested config (the config is nested by concern)."""
-    if key in d:
-        return d[key]
-    for v in d.values():
-        if isinstance(v, dict):
-            got = _find(v, key, None)
-            if got is not None:
-                return got
-    return default
-
-
 # Settings that name the row or the seed, or that say where things were, not how they were made.
 _NOT_SETTINGS = {"out", "seed", "progress", "data.shards", "data.workers", "adversarial.perturb",
                  "adversarial.alpha", "adversarial.optimizer", "adversarial.literal_step", "adversarial.step",
@@ -91,23 +82,14 @@ _NOT_SETTINGS = {"out", "seed", "progress", "data.shards", "data.workers", "adve
 _EVAL_SETTINGS = ("policy", "every", "limit", "sample", "max_subgoals", "expert_nav")
 
 
-def _flatten(d: dict, prefix: str = "") -> dict[str, str]:
-    out: dict[str, str] = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flatten(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = ",".join(map(str, v)) if isinstance(v, list) else str(v)
-    return out
-
-
-def _settings(cfg: dict, run_dir: Path) -> dict[str, str]:
-    """The run's training settings (flattened config.toml) and its evaluation's subset options."""
-    flat = {k: v for k, v in _flatten(cfg).items() if k not in _NOT_SETTINGS and not k.startswith("record.")}
+def _settings(raw: dict, run_dir: Path) -> dict[str, str]:
+    """The training settings its config.toml spells out (dotted keys) and its evaluation's subset options."""
+    flat = {k: ",".join(map(str, v)) if isinstance(v, list) else str(v)
+            for k, v in flatten(raw).items() if k not in _NOT_SETTINGS}
     ev = run_dir / "eval" / "valid_unseen" / "config.toml"
     if ev.is_file():
         try:
-            eval_cfg = tomllib.loads(ev.read_text())
+            eval_cfg = read_config_file(ev)
         except tomllib.TOMLDecodeError as e:
             raise ReportError(f"{ev}: cannot read ({e})") from None
         flat.update({f"eval.{k}": str(eval_cfg[k]) for k in _EVAL_SETTINGS if k in eval_cfg})
@@ -123,22 +105,21 @@ def _norm_perturb(value) -> str:
 
 
 def read_run(run_dir: str | Path) -> Run:
-    """Read one run directory; raises ReportError naming the file and the reason."""
+    """Read one run directory; raises ReportError naming the file and the reason. Its config.toml is
+    read as train reads it (`config_from_dict`: the same defaults, checks and renamed settings)."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise ReportError(f"{run_dir}: not a run directory")
     cfg_path = run_dir / "config.toml"
     try:
-        cfg = tomllib.loads(cfg_path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as e:
+        raw = read_config_file(cfg_path)
+        cfg = config_from_dict(raw)
+    except (OSError, ValueError, TypeError) as e:  # TOMLDecodeError is a ValueError
         raise ReportError(f"{cfg_path}: cannot read ({e})") from None
-    perturb = _norm_perturb(_find(cfg, "perturb", "none"))
-    adv = cfg.get("adversarial", {})
-    optimizer = adv.get("optimizer", "mat")
-    step = adv.get("step", "literal" if adv.get("literal_step", False) else "scaled")  # older runs: literal_step
-    cond = Condition(perturb, str(optimizer) if perturb != "none" else "-",
-                     int(_find(cfg, "alpha", 0)) if perturb != "none" else 0, step if perturb != "none" else "literal",
-                     _epsilon_label(adv) if perturb != "none" else "")
+    adv = cfg.adversarial
+    perturb = _norm_perturb(adv.perturb)
+    cond = Condition(perturb, adv.optimizer if perturb != "none" else "-", adv.alpha if perturb != "none" else 0,
+                     adv.step if perturb != "none" else "literal", _epsilon_label(adv) if perturb != "none" else "")
     splits = {}
     for split in SPLITS:
         res = run_dir / "eval" / split / "results.json"
@@ -151,17 +132,15 @@ def read_run(run_dir: str | Path) -> Run:
     if not diagnostics and archived.is_file():
         data = json.loads(archived.read_text())
         diagnostics = {k: float(v) for k, v in data.items() if k in DIAGNOSTICS or k == "steps"}
-    return Run(str(run_dir), cond, int(_find(cfg, "seed", 0)), splits, _settings(cfg, run_dir), diagnostics)
+    return Run(str(run_dir), cond, cfg.seed, splits, _settings(raw, run_dir), diagnostics)
 
 
-def _epsilon_label(adv: dict) -> str:
-    """'' for the default relative ε, else what the run used (runs before the ratio: their absolute ε)."""
-    if "epsilon_ratio" not in adv:
-        return f"abs={adv['epsilon']:g}" if "epsilon" in adv else ""
-    if adv.get("epsilon", 0.0):
-        return f"abs={adv['epsilon']:g}"
-    r = float(adv["epsilon_ratio"])
-    return "" if abs(r - DEFAULT_EPSILON_RATIO) < 1e-12 else f"r={r:g}"
+def _epsilon_label(adv: AdversarialConfig) -> str:
+    """'' for the default relative ε, else what the run used (runs before the ratio: their absolute ε,
+    which the loader keeps as `epsilon`)."""
+    if adv.epsilon:
+        return f"abs={adv.epsilon:g}"
+    return "" if abs(adv.epsilon_ratio - DEFAULT_EPSILON_RATIO) < 1e-12 else f"r={adv.epsilon_ratio:g}"
 
 
 def read_diagnostics(path: Path, tail: float = 0.1) -> dict[str, float]:

@@ -163,19 +163,26 @@ def resolve_config(out: str, overrides: dict[str, Any], config_file: str | None 
         saved = Path(out) / "config.toml"
         if not saved.is_file():
             raise FileNotFoundError(f"cannot resume: {saved} does not exist")
-        base = tomllib.loads(saved.read_text())
-        base.pop("record", None)
+        base = read_config_file(saved)
     if config_file:
-        base = _merge(base, _flatten(tomllib.loads(Path(config_file).read_text())))
+        base = _merge(base, flatten(read_config_file(config_file)))
     return config_from_dict(_merge(base, {**overrides, "out": out}))
 
 
-def _flatten(data: dict, prefix: str = "") -> dict[str, Any]:
+def read_config_file(path: str | Path) -> dict[str, Any]:
+    """A config file or a run's config.toml as a nested dict, without its [record] (provenance, not a
+    setting). With `config_from_dict` the one reader of runs' settings: train's resume and the report."""
+    data = tomllib.loads(Path(path).read_text())
+    data.pop("record", None)
+    return data
+
+
+def flatten(data: dict, prefix: str = "") -> dict[str, Any]:
     """Nested dict → dotted keys (so a config file can set only some fields of a section)."""
     flat: dict[str, Any] = {}
     for k, v in data.items():
         if isinstance(v, dict) and k != "record":
-            flat.update(_flatten(v, f"{prefix}{k}."))
+            flat.update(flatten(v, f"{prefix}{k}."))
         elif k != "record":
             flat[prefix + k] = v
     return flat
