@@ -36,26 +36,15 @@ from dataclasses import asdict, dataclass
 
 import torch
 
+from alfredmat.condition import MODALITIES, parse_perturb
 from alfredmat.defaults import DEFAULT_EPSILON_RATIO
 from alfredmat.model.data import Batch
-from alfredmat.model.subgoal import MODALITIES, Outputs, SubgoalModel, episode_mean, task_loss
+from alfredmat.model.subgoal import Outputs, SubgoalModel, episode_mean, task_loss
 
 OPTIMIZERS = ("mat", "villa", "reference", "rdrop")
 IMPLS = ("auto", "fused", "naive")
 STEPS = ("literal", "scaled")
 Deltas = dict[str, torch.Tensor]
-
-
-def parse_perturb(text: str) -> tuple[str, ...]:
-    """'l,g,s' / 'lgs' / 'l' / 'none' → ('l', 'g', 's') etc.; unknown letters raise ValueError."""
-    text = text.strip().lower()
-    if text in ("none", ""):
-        return ()
-    letters = [c for c in text.replace(",", "").replace(" ", "")]
-    bad = sorted(set(letters) - set(MODALITIES))
-    if bad:
-        raise ValueError(f"unknown perturbation {''.join(bad)!r} in {text!r}: use any of l, g, s (e.g. l,g,s) or none")
-    return tuple(m for m in MODALITIES if m in letters)
 
 
 @dataclass(frozen=True)

@@ -190,7 +190,7 @@ def _perturb_option(value: str | None) -> tuple[str, ...] | None:
     """Validate --perturb early: any of l, g, s (comma-separated or not) or none."""
     if value is None:
         return None
-    from alfredmat.adversarial import parse_perturb
+    from alfredmat.condition import parse_perturb
 
     try:
         return parse_perturb(value)

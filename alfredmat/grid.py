@@ -30,6 +30,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from alfredmat.alfred.perception import eval_dir_name, load_profile
+from alfredmat.condition import Condition, parse_perturb
 from alfredmat.util.io import atomic_write_text
 from alfredmat.util.provenance import record as provenance
 
@@ -57,23 +58,23 @@ STEPS = ("literal", "scaled")  # MAT's step: the paper's unit step (default), or
 
 @dataclass(frozen=True)
 class CellSpec:
-    """One grid cell."""
+    """One grid cell: a condition (perturbation set, α, optimiser, step, ε ratio) and a seed."""
 
-    perturb: str
-    alpha: int
-    optimizer: str
+    condition: Condition
     seed: int
-    step: str = "literal"
-    epsilon_ratio: float = 0.0  # 0 = train's default
 
     @property
     def name(self) -> str:
         """Directory name: readable and unique within a grid."""
-        p = self.perturb.replace(",", "") if self.perturb != "none" else "none"
-        head = "hlsm" if self.perturb == "none" else f"{self.optimizer}-{p}-a{self.alpha}"
-        eta = "-eta" if self.step == "scaled" and self.perturb != "none" else ""
-        ratio = f"-r{self.epsilon_ratio:g}" if self.epsilon_ratio and self.perturb != "none" else ""
-        return f"{head}{eta}{ratio}-s{self.seed}"
+        return f"{self.condition.name}-s{self.seed}"
+
+    def __setstate__(self, state: dict) -> None:
+        """A cell pickled by an alfredmat before the Condition (a queued submitit job's) loads as it was."""
+        if "condition" not in state:
+            state = dict(state)
+            seed = state.pop("seed")
+            state = {"condition": Condition(**state), "seed": seed}
+        self.__dict__.update(state)
 
 
 @dataclass
@@ -108,12 +109,11 @@ class GridConfig:
             raise ValueError(f"step: expected some of {', '.join(STEPS)}, got {', '.join(self.steps) or 'none'}")
 
     def specs(self) -> list[CellSpec]:
-        """Every cell, seeds innermost; duplicates removed (the baseline ignores α and optimiser)."""
+        """Every cell, seeds innermost; duplicates removed (the baseline ignores α, optimiser and step)."""
         out: dict[str, CellSpec] = {}
         for c, step, seed in itertools.product(self.cells, self.steps, self.seeds):
-            none = c["perturb"] == "none"
-            spec = CellSpec(c["perturb"], 0 if none else int(c["alpha"]), "mat" if none else c["optimizer"], seed,
-                            "literal" if none else step, 0.0 if none else float(c.get("epsilon_ratio", 0.0)))
+            cond = Condition(c["perturb"], int(c["alpha"]), c["optimizer"], step, float(c.get("epsilon_ratio", 0.0)))
+            spec = CellSpec(cond, seed)
             out.setdefault(spec.name, spec)
         return list(out.values())
 
@@ -135,7 +135,7 @@ def check_cells(cfg: GridConfig) -> None:
     """Check every cell as `train` will read it (its AdversarialConfig: perturbation set, α, optimiser,
     step, ε ratio) before anything runs or is written, so that a typo is one error naming the cell, not a
     grid of failed cells. (`run_grid` itself runs what it is given: a cell that fails is recorded.)"""
-    from alfredmat.adversarial import DEFAULT_EPSILON_RATIO, AdversarialConfig, parse_perturb
+    from alfredmat.adversarial import DEFAULT_EPSILON_RATIO, AdversarialConfig
 
     for c in cfg.cells:
         try:
@@ -177,12 +177,13 @@ def read_spec(path: str) -> dict:
 def cell_commands(cfg: GridConfig, spec: CellSpec, resume: bool) -> list[list[str]]:
     """The cell's command lines: train (or resume), then one eval per split."""
     run = str(Path(cfg.out) / "cells" / spec.name)
-    train = ["alfredmat", "train", "--shards", train_shards(cfg.shards), "--out", run, "--perturb", spec.perturb,
+    c = spec.condition
+    train = ["alfredmat", "train", "--shards", train_shards(cfg.shards), "--out", run, "--perturb", c.perturb,
              "--seed", str(spec.seed)]
-    if spec.perturb != "none":
-        train += ["--alpha", str(spec.alpha), "--adv-optimizer", spec.optimizer, "--step", spec.step]
-        if spec.epsilon_ratio:
-            train += ["--epsilon-ratio", f"{spec.epsilon_ratio:g}"]
+    if not c.baseline:
+        train += ["--alpha", str(c.alpha), "--adv-optimizer", c.optimizer, "--step", c.step]
+        if c.epsilon_ratio:
+            train += ["--epsilon-ratio", f"{c.epsilon_ratio:g}"]
     train += list(cfg.train_args) + (["--resume"] if resume else [])
     evals = [["alfredmat", "eval", "--run", run, "--split", s.removeprefix("valid_"), "--alfred-root",
               cfg.alfred_root, *([] if p == "oracle" else ["--perception", p]), *cfg.eval_args]
@@ -282,7 +283,8 @@ def child_env(jobs: int, environ: dict[str, str] | None = None, cores: int | Non
 
 def _record(run: Path, status: str, error: str, seconds: float, spec: CellSpec) -> None:
     atomic_write_text(run / "cell.json", json.dumps({"status": status, "error": error, "seconds": round(seconds, 1),
-                                                     "cell": asdict(spec)}, indent=1) + "\n")
+                                                     "cell": {**asdict(spec.condition), "seed": spec.seed}},
+                                                    indent=1) + "\n")
 
 
 # --- the grid ------------------------------------------------------------------------------------

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from alfredmat.condition import Condition
 from alfredmat.grid import PRESETS, CellSpec, GridConfig, cell_commands, run_grid
 
 TRAIN = ("--lm", "tiny", "--max-steps", "2", "--batch-size", "2", "--no-progress")
@@ -26,13 +27,13 @@ def test_presets_and_commands(tmp_path):
     cfg = GridConfig(str(tmp_path), "shards", "root", PRESETS["paper-table3"], (0, 1, 2))
     specs = cfg.specs()
     assert len(specs) == 21 and len({s.name for s in specs}) == 21  # 7 rows: HLSM, MAT, VILLA, 3 ablations, R-Drop
-    assert any(s.optimizer == "rdrop" for s in specs)
+    assert any(s.condition.optimizer == "rdrop" for s in specs)
     assert len(GridConfig(str(tmp_path), "s", "r", PRESETS["paper-alpha"], (0, 1, 2)).specs()) == 18  # α 1..11
-    train, seen, unseen = cell_commands(cfg, CellSpec("g,s", 7, "mat", 1), resume=False)
+    train, seen, unseen = cell_commands(cfg, CellSpec(Condition("g,s", 7, "mat"), 1), resume=False)
     assert train[:2] == ["alfredmat", "train"] and "--resume" not in train
     assert train[train.index("--perturb") + 1] == "g,s" and train[train.index("--alpha") + 1] == "7"
     assert seen[seen.index("--split") + 1] == "seen" and unseen[unseen.index("--split") + 1] == "unseen"
-    assert "--alpha" not in cell_commands(cfg, CellSpec("none", 0, "mat", 0), resume=True)[0]
+    assert "--alpha" not in cell_commands(cfg, CellSpec(Condition("none", 0, "mat"), 0), resume=True)[0]
 
 
 def test_failing_cell_does_not_stop_the_grid(tiny_alfred, tmp_path):
@@ -97,7 +98,7 @@ def test_step_axis_names_cells_and_passes_the_flag(tmp_path):
 def test_default_step_is_the_paper_unit_step_and_epsilon_preset_names_its_ratios(tmp_path):
     cfg = GridConfig(str(tmp_path), "s", "r", PRESETS["paper-epsilon"], (0,))
     specs = cfg.specs()
-    assert {s.step for s in specs} == {"literal"}
+    assert {s.condition.step for s in specs} == {"literal"}
     assert [s.name for s in specs] == ["hlsm-s0"] + [f"mat-lgs-a7-r{r}-s0" for r in ("0.01", "0.03", "0.1", "0.3", "1")]
     train = cell_commands(cfg, specs[2], resume=False)[0]
     assert train[train.index("--epsilon-ratio") + 1] == "0.03"

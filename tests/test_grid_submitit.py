@@ -245,11 +245,12 @@ def test_executor_parameters_and_unknown_jobs():
     with pytest.raises(ValueError, match="timeout-min"):
         SubmititConfig(timeout_min=0)
     # a job the scheduler does not list: queued just after sbatch, unknown later
+    from alfredmat.condition import Condition
     from alfredmat.grid import CellSpec
 
     cfg = GridConfig("/nonexistent-grid", "s", "r", CELLS, (0,))
     rec = {"job_id": "77", "cluster": "slurm", "folder": "/nonexistent-grid/submitit", "submitted_at": 1000.0}
-    spec = CellSpec("none", 0, "mat", 0)
+    spec = CellSpec(Condition("none", 0, "mat"), 0)
     assert cell_status(cfg, spec, rec, {}, now=1010.0).state == "queued"
     assert cell_status(cfg, spec, rec, {}, now=5000.0).state == "unknown"  # not resubmitted: it may still run
     assert cell_status(cfg, spec, rec, {"77": "CANCELLED"}, now=5000.0).state == "failed"

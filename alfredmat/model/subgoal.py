@@ -20,8 +20,6 @@ from alfredmat.model.encoders import HistoryEncoder, StateEncoder
 from alfredmat.model.heads import ActionPredictor, LingUNet
 from alfredmat.model.language import LanguageEncoder
 
-MODALITIES: tuple[str, ...] = ("l", "g", "s")
-
 
 @dataclass
 class Outputs:

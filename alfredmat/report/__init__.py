@@ -16,6 +16,7 @@ One module per job, each importing only those before it: `runs` (reading run dir
 package's API.
 """
 
+from alfredmat.condition import Condition
 from alfredmat.report.build import FORMATS, archive_runs, build_report, write_report
 from alfredmat.report.plots import plot_alpha, plot_noise, plot_sr
 from alfredmat.report.render import (
@@ -26,7 +27,7 @@ from alfredmat.report.render import (
            render_tex,
 )
 from alfredmat.report.robustness import Robustness, build_robustness
-from alfredmat.report.runs import SPLITS, Condition, ReportError, Run, SplitOutcome, read_diagnostics, read_run
+from alfredmat.report.runs import SPLITS, ReportError, Run, SplitOutcome, read_diagnostics, read_run
 from alfredmat.report.stats import Cell, Detectable, Report, Row, detectable_difference, row_diagnostics
 
 __all__ = ["FORMATS", "SPLITS", "Cell", "Condition", "Detectable", "Report", "ReportError", "Robustness", "Row", "Run",

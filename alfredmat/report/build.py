@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from alfredmat.condition import Condition
 from alfredmat.report.plots import plot_alpha, plot_noise, plot_sr
 from alfredmat.report.render import render_csv, render_markdown, render_robustness_csv, render_tex
 from alfredmat.report.robustness import build_robustness
-from alfredmat.report.runs import SPLITS, Condition, ReportError, Run, read_run
+from alfredmat.report.runs import SPLITS, ReportError, Run, read_run
 from alfredmat.report.stats import Report, boot_indices, row_stats
 from alfredmat.util.io import atomic_write_text
 
@@ -15,8 +16,8 @@ FORMATS = ("md", "csv", "tex")
 
 
 def _sort_key(c: Condition) -> tuple:
-    return (c.perturb != "none", c.step != "literal", c.perturb != "l,g,s", c.optimizer != "mat", -len(c.perturb), c.perturb,
-            c.alpha, c.epsilon)
+    return (not c.baseline, c.step != "literal", c.perturb != "l,g,s", c.optimizer != "mat", -len(c.perturb), c.perturb,
+            c.alpha, c.epsilon_text)
 
 
 def build_report(run_dirs: list[str | Path]) -> Report:
@@ -45,7 +46,7 @@ def build_report(run_dirs: list[str | Path]) -> Report:
         groups.setdefault(r.condition, []).append(r)
     keys = {s: sorted(set.intersection(*(set(r.splits[s].success) for r in runs))) for s in splits}
     idx = {s: boot_indices(len(keys[s])) for s in splits if keys[s]}
-    base = next((g for c, g in groups.items() if c.perturb == "none"), None)
+    base = next((g for c, g in groups.items() if c.baseline), None)
     rows = [row_stats(c, groups[c], base, splits, keys, idx) for c in sorted(groups, key=_sort_key)]
     best = {}
     for s in splits:

@@ -33,7 +33,7 @@ def plot_alpha(rep: Report, path: Path) -> bool:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), dpi=120)
-    base = next((r for r in rep.rows if r.condition.perturb == "none"), None)
+    base = next((r for r in rep.rows if r.condition.baseline), None)
     palette = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for ax, metric in zip(axes, ("SR", "GC")):
         colours = iter(palette)
@@ -108,7 +108,7 @@ def plot_noise(rob: Robustness, path: Path) -> bool:
             pts = [(k, rob.cells[(split, p, i)][metric]) for k, p in enumerate(rob.profiles) if (split, p, i) in rob.cells]
             if not pts:
                 continue
-            base = row.condition.perturb == "none"
+            base = row.condition.baseline
             ax.errorbar([k for k, _ in pts], [100 * c.mean for _, c in pts], yerr=[100 * c.std for _, c in pts],
                         marker="o", capsize=3, ls="--" if base else "-", color="black" if base else None,
                         label=row.condition.label)

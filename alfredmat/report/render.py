@@ -6,8 +6,9 @@ import csv
 import io
 
 from alfredmat.alfred.vocab import INTERACTIONS, TASK_TYPES
+from alfredmat.condition import Condition
 from alfredmat.report.robustness import Robustness
-from alfredmat.report.runs import SPLIT_NAMES, SPLITS, Condition
+from alfredmat.report.runs import SPLIT_NAMES, SPLITS
 from alfredmat.report.stats import DIAGNOSTICS, LEVEL, POWER, Report, Row, per_type_split, row_diagnostics
 
 # The paper's Table 4 (MAT, its own fold, not stated): ground-truth samples and F1 per subgoal type; no Stop row.
@@ -17,7 +18,7 @@ PAPER_TABLE4 = {"PickupObject": (1348, 0.963), "PutObject": (1202, 0.963), "Open
 
 
 def _marks(c: Condition) -> tuple[str, str, str, str]:
-    mat = "✓" if c.perturb != "none" and c.optimizer in ("mat", "reference") else ""
+    mat = "✓" if not c.baseline and c.optimizer in ("mat", "reference") else ""
     return (mat,) + tuple("✓" if x in c.perturb.split(",") else "" for x in "lgs")  # type: ignore[return-value]
 
 

@@ -52,7 +52,7 @@ def build_robustness(rep: Report) -> Robustness | None:
     profiles = _order(names)
     splits = [s for s in SPLITS if s in rep.episodes]
     rob = Robustness(profiles, splits, {}, {}, {}, {}, rep.rows)
-    base_i = next((i for i, row in enumerate(rep.rows) if row.condition.perturb == "none"), None)
+    base_i = next((i for i, row in enumerate(rep.rows) if row.condition.baseline), None)
     for prof in profiles:
         rob.noise[prof] = _measured_noise([d[prof] for d in found.values() if prof in d], splits)
         for split in splits:

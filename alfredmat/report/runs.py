@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from alfredmat.adversarial import AdversarialConfig
+from alfredmat.condition import Condition
 from alfredmat.defaults import DEFAULT_EPSILON_RATIO
 from alfredmat.train.config import config_from_dict, flatten, read_config_file
 
@@ -24,28 +24,6 @@ SPLIT_NAMES = {"valid_unseen": "valid unseen", "valid_seen": "valid seen"}
 
 class ReportError(ValueError):
     """A run directory that cannot be reported."""
-
-
-@dataclass(frozen=True)
-class Condition:
-    """What distinguishes a table row: the perturbation set, the optimiser, α, the step rule and ε's ratio."""
-
-    perturb: str
-    optimizer: str
-    alpha: int
-    step: str = "literal"  # literal: the paper's unit step (default); scaled: η × unit direction
-    epsilon: str = ""  # ε of the run when it is not the default ratio ("r=0.03", "abs=1"), else ""
-
-    @property
-    def label(self) -> str:
-        """Row label in the paper's vocabulary."""
-        if self.perturb == "none":
-            return "HLSM (no perturbation)"
-        opt = {"mat": "MAT", "villa": "VILLA update", "reference": "MAT (reference code)",
-               "rdrop": "R-Drop control (no adversary)"}.get(self.optimizer, self.optimizer)
-        eta = ", η-scaled step" if self.step == "scaled" else ""
-        eps = f", ε {self.epsilon}" if self.epsilon else ""
-        return f"{opt} δ={{{self.perturb}}} α={self.alpha}{eta}{eps}"
 
 
 @dataclass
@@ -96,14 +74,6 @@ def _settings(raw: dict, run_dir: Path) -> dict[str, str]:
     return flat
 
 
-def _norm_perturb(value) -> str:
-    if isinstance(value, (list, tuple)):
-        value = ",".join(value)
-    letters = set(str(value).replace(",", "").replace(" ", "")) if value != "none" else set()
-    ordered = [c for c in "lgs" if c in letters]
-    return ",".join(ordered) if ordered else "none"
-
-
 def read_run(run_dir: str | Path) -> Run:
     """Read one run directory; raises ReportError naming the file and the reason. Its config.toml is
     read as train reads it (`config_from_dict`: the same defaults, checks and renamed settings)."""
@@ -116,10 +86,9 @@ def read_run(run_dir: str | Path) -> Run:
         cfg = config_from_dict(raw)
     except (OSError, ValueError, TypeError) as e:  # TOMLDecodeError is a ValueError
         raise ReportError(f"{cfg_path}: cannot read ({e})") from None
-    adv = cfg.adversarial
-    perturb = _norm_perturb(adv.perturb)
-    cond = Condition(perturb, adv.optimizer if perturb != "none" else "-", adv.alpha if perturb != "none" else 0,
-                     adv.step if perturb != "none" else "literal", _epsilon_label(adv) if perturb != "none" else "")
+    adv = cfg.adversarial  # a run from before the ratio keeps its absolute ε as `epsilon`
+    ratio = 0.0 if abs(adv.epsilon_ratio - DEFAULT_EPSILON_RATIO) < 1e-12 else adv.epsilon_ratio  # 0: the default
+    cond = Condition(adv.perturb, adv.alpha, adv.optimizer, adv.step, ratio, adv.epsilon)
     splits = {}
     for split in SPLITS:
         res = run_dir / "eval" / split / "results.json"
@@ -133,14 +102,6 @@ def read_run(run_dir: str | Path) -> Run:
         data = json.loads(archived.read_text())
         diagnostics = {k: float(v) for k, v in data.items() if k in DIAGNOSTICS or k == "steps"}
     return Run(str(run_dir), cond, cfg.seed, splits, _settings(raw, run_dir), diagnostics)
-
-
-def _epsilon_label(adv: AdversarialConfig) -> str:
-    """'' for the default relative ε, else what the run used (runs before the ratio: their absolute ε,
-    which the loader keeps as `epsilon`)."""
-    if adv.epsilon:
-        return f"abs={adv.epsilon:g}"
-    return "" if abs(adv.epsilon_ratio - DEFAULT_EPSILON_RATIO) < 1e-12 else f"r={adv.epsilon_ratio:g}"
 
 
 def read_diagnostics(path: Path, tail: float = 0.1) -> dict[str, float]:

@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 
 from alfredmat.alfred.vocab import INTERACTIONS, TASK_TYPES
-from alfredmat.report.runs import DIAGNOSTICS, Condition, Run
+from alfredmat.condition import Condition
+from alfredmat.report.runs import DIAGNOSTICS, Run
 
 BOOTSTRAP = 2000
 LEVEL, POWER = 0.05, 0.80  # the detectable difference: two-sided test at p < LEVEL, detected with probability POWER
