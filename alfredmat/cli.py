@@ -73,20 +73,49 @@ def split_list(value: str) -> tuple[str, ...]:
     return tuple(v.strip() for v in value.split(",") if v.strip())
 
 
+# --- preprocess and eval: their tables of flags ------------------------------------------------------
+# Each option of `preprocess` sets the PreprocessConfig field of its name, each option of `eval` the
+# EvalConfig field of its name: option → its default (... = required), the field's default except where
+# the command line has its own, listed with the reason in EVAL_OWN_DEFAULTS (preprocess has none). Written
+# here, not read from the dataclasses, so that --help imports no job; tests/test_cli.py checks both tables
+# against the dataclasses, as it checks TRAIN_FLAGS. Options that are no field (--progress, --json) are
+# the commands' own.
+PREPROCESS_FLAGS: dict[str, Any] = {
+    "alfred_root": ..., "out": ..., "splits": "train,valid_seen,valid_unseen", "workers": max(1, os.cpu_count() or 1),
+    "strict": False, "chunk_size": 256, "inventory": None, "perception": "oracle", "perception_seed": 0,
+}
+EVAL_FLAGS: dict[str, Any] = {
+    "alfred_root": ..., "split": "unseen", "run": None, "checkpoint": None, "out": None, "policy": "model",
+    "limit": None, "every": 1, "sample": False, "seed": 0, "shards": None, "device": "cpu", "max_subgoals": None,
+    "dump_states": False, "dump_observations": False, "expert_nav": "expert", "inventory": None,
+    "perception": "oracle", "perception_seed": 0,
+}
+EVAL_OWN_DEFAULTS = {
+    "split": "EvalConfig.split is required; the command scores the unseen fold unless told",
+    "out": "EvalConfig.out is required; the command writes into --run (RUN/eval/<split>) unless told",
+    "policy": "EvalConfig.policy is expert (its library callers replay the demonstrations); the command "
+              "scores a trained run, and asks for --policy expert",
+}
+
+
 @app.command(epilog="Example: alfredmat preprocess --alfred-root ~/alfred --out shards --splits valid_seen,valid_unseen")
 def preprocess(
-    alfred_root: str = typer.Option(..., help="ALFRED checkout (data/json_2.1.0, data/splits, gen/layouts)."),
-    out: str = typer.Option(..., help="Output directory; one sub-directory of shards per split."),
-    splits: str = typer.Option("train,valid_seen,valid_unseen", help="Comma-separated splits."),
-    workers: int = typer.Option(os.cpu_count() or 1, help="Worker processes."),
-    strict: bool = typer.Option(False, help="Exit 1 if any trajectory is rejected."),
-    chunk_size: int = typer.Option(256, help="Trajectories per shard file."),
-    inventory: str | None = typer.Option(None, help="Static-object inventory file (default: built from the "
-                                                    "root's train + valid plans once, cached; copied to OUT)."),
-    perception: str = typer.Option("oracle", help="Perception profile of the states (maps): oracle | low | medium | "
-                                                  "high | FILE.toml; the targets stay the expert's; recorded in "
-                                                  "the manifest."),
-    perception_seed: int = typer.Option(0, help="Seed of the maps' perception noise (per trajectory)."),
+    ctx: typer.Context,
+    alfred_root: str = typer.Option(PREPROCESS_FLAGS["alfred_root"], help="ALFRED checkout (data/json_2.1.0, "
+                                                                          "data/splits, gen/layouts)."),
+    out: str = typer.Option(PREPROCESS_FLAGS["out"], help="Output directory; one sub-directory of shards per split."),
+    splits: str = typer.Option(PREPROCESS_FLAGS["splits"], help="Comma-separated splits."),
+    workers: int = typer.Option(PREPROCESS_FLAGS["workers"], help="Worker processes."),
+    strict: bool = typer.Option(PREPROCESS_FLAGS["strict"], help="Exit 1 if any trajectory is rejected."),
+    chunk_size: int = typer.Option(PREPROCESS_FLAGS["chunk_size"], help="Trajectories per shard file."),
+    inventory: str | None = typer.Option(PREPROCESS_FLAGS["inventory"],
+                                         help="Static-object inventory file (default: built from the root's train + "
+                                              "valid plans once, cached; copied to OUT)."),
+    perception: str = typer.Option(PREPROCESS_FLAGS["perception"],
+                                   help="Perception profile of the states (maps): oracle | low | medium | high | "
+                                        "FILE.toml; the targets stay the expert's; recorded in the manifest."),
+    perception_seed: int = typer.Option(PREPROCESS_FLAGS["perception_seed"],
+                                        help="Seed of the maps' perception noise (per trajectory)."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object."),
 ) -> None:
     """Expert demos -> Parquet shards (trajectories, annotations, subgoals with states and 3-D masks).
@@ -97,10 +126,9 @@ def preprocess(
     from alfredmat.alfred.splits import AlfredRootError
     from alfredmat.preprocess.run import PreprocessConfig, run
 
+    options = {k: v for k, v in ctx.params.items() if k in PREPROCESS_FLAGS}
     try:
-        cfg = PreprocessConfig(alfred_root, out, split_list(splits), workers, strict, chunk_size,
-                               inventory=inventory, perception=perception, perception_seed=perception_seed)
-        reports = run(cfg)
+        reports = run(PreprocessConfig(**{**options, "splits": split_list(splits)}))
     except (ValueError, AlfredRootError) as e:
         fail(str(e))
     if as_json:
@@ -377,31 +405,46 @@ def bench_gpu(
                              "alfredmat eval --policy expert --split seen --alfred-root ~/alfred --out runs/expert "
                              "--max-subgoals 3 --dump-states")
 def eval_(
-    alfred_root: str = typer.Option(..., help="ALFRED checkout (data/json_2.1.0, data/splits, gen/layouts)."),
-    split: str = typer.Option("unseen", help="seen | unseen | train (tests_* have no plans to score)."),
-    run: str | None = typer.Option(None, help="Training run directory (policy model)."),
-    checkpoint: str | None = typer.Option(None, help="Checkpoint file or step directory (default: the run's last)."),
-    out: str | None = typer.Option(None, help="Output directory (default RUN/eval/<split>); reruns resume."),
-    policy: Policy = typer.Option("model", help="model: a trained run | expert: replay of the demonstration."),
-    limit: int | None = typer.Option(None, min=0, help="Only the first N episodes of the split (after --every)."),
-    every: int = typer.Option(1, min=1, help="Every K-th episode of the split: a subset spread over scenes and tasks."),
-    sample: bool = typer.Option(False, help="Sample type and argument as the reference code does (seeded)."),
-    seed: int = typer.Option(0, help="Sampling seed."),
-    shards: str | None = typer.Option(None, help="The split's shards for the teacher-forced F1."),
-    device: Device = typer.Option("cpu", help="Where the model runs."),
-    max_subgoals: int | None = typer.Option(None, min=0, help="Stop each episode after K subgoals."),
-    dump_states: bool = typer.Option(False, help="Write final states to OUT/states/<task_id>_<repeat_idx>.json."),
-    dump_observations: bool = typer.Option(False, help="Write the agent's map at every subgoal to "
-                                                       "OUT/observations/<task_id>_<repeat_idx>.jsonl."),
-    expert_nav: ExpertNav = typer.Option("expert", help="expert: A* to the expert's poses | computed: the world's own "
-                                                  "poses on the floor plan's lattice | replay: the expert's own steps."),
-    inventory: str | None = typer.Option(None, help="Static-object inventory file (default: SHARDS/inventory.json "
-                                                    "of the run's shards, else the root's, cached)."),
-    perception: str = typer.Option("oracle", help="Perception profile of the agent's map: oracle (perfect) | "
-                                                  "low | medium | high | FILE.toml (docs/evaluation.md); "
-                                                  "default OUT for a noisy one: RUN/eval-<profile>/<split>."),
-    perception_seed: int = typer.Option(0, help="Seed of the perception noise (per episode with its trial and "
-                                                "repeat index)."),
+    ctx: typer.Context,
+    alfred_root: str = typer.Option(EVAL_FLAGS["alfred_root"], help="ALFRED checkout (data/json_2.1.0, data/splits, "
+                                                                    "gen/layouts)."),
+    split: str = typer.Option(EVAL_FLAGS["split"], help="seen | unseen | train (tests_* have no plans to score)."),
+    run: str | None = typer.Option(EVAL_FLAGS["run"], help="Training run directory (policy model)."),
+    checkpoint: str | None = typer.Option(EVAL_FLAGS["checkpoint"], help="Checkpoint file or step directory "
+                                                                         "(default: the run's last)."),
+    out: str | None = typer.Option(EVAL_FLAGS["out"], help="Output directory (default RUN/eval/<split>); reruns "
+                                                           "resume."),
+    policy: Policy = typer.Option(EVAL_FLAGS["policy"], help="model: a trained run | expert: replay of the "
+                                                             "demonstration."),
+    limit: int | None = typer.Option(EVAL_FLAGS["limit"], min=0, help="Only the first N episodes of the split (after "
+                                                                      "--every)."),
+    every: int = typer.Option(EVAL_FLAGS["every"], min=1, help="Every K-th episode of the split: a subset spread over "
+                                                               "scenes and tasks."),
+    sample: bool = typer.Option(EVAL_FLAGS["sample"], help="Sample type and argument as the reference code does "
+                                                           "(seeded)."),
+    seed: int = typer.Option(EVAL_FLAGS["seed"], help="Sampling seed."),
+    shards: str | None = typer.Option(EVAL_FLAGS["shards"], help="The split's shards for the teacher-forced F1."),
+    device: Device = typer.Option(EVAL_FLAGS["device"], help="Where the model runs."),
+    max_subgoals: int | None = typer.Option(EVAL_FLAGS["max_subgoals"], min=0, help="Stop each episode after K "
+                                                                                    "subgoals."),
+    dump_states: bool = typer.Option(EVAL_FLAGS["dump_states"], help="Write final states to "
+                                                                     "OUT/states/<task_id>_<repeat_idx>.json."),
+    dump_observations: bool = typer.Option(EVAL_FLAGS["dump_observations"],
+                                           help="Write the agent's map at every subgoal to "
+                                                "OUT/observations/<task_id>_<repeat_idx>.jsonl."),
+    expert_nav: ExpertNav = typer.Option(EVAL_FLAGS["expert_nav"],
+                                         help="expert: A* to the expert's poses | computed: the world's own poses on "
+                                              "the floor plan's lattice | replay: the expert's own steps."),
+    inventory: str | None = typer.Option(EVAL_FLAGS["inventory"],
+                                         help="Static-object inventory file (default: SHARDS/inventory.json of the "
+                                              "run's shards, else the root's, cached)."),
+    perception: str = typer.Option(EVAL_FLAGS["perception"],
+                                   help="Perception profile of the agent's map: oracle (perfect) | low | medium | "
+                                        "high | FILE.toml (docs/evaluation.md); default OUT for a noisy one: "
+                                        "RUN/eval-<profile>/<split>."),
+    perception_seed: int = typer.Option(EVAL_FLAGS["perception_seed"],
+                                        help="Seed of the perception noise (per episode with its trial and repeat "
+                                             "index)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar (on stderr)."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object."),
 ) -> None:
@@ -424,11 +467,9 @@ def eval_(
         if policy != "model" or run is None:
             fail("--out is required unless --policy model --run RUN is given")
         out = str(Path(run) / eval_dir_name(profile) / SPLIT_ALIASES.get(split, split))
+    options = {k: v for k, v in ctx.params.items() if k in EVAL_FLAGS}
     try:
-        cfg = EvalConfig(alfred_root, split, out, policy, limit, max_subgoals, dump_states, dump_observations,
-                         expert_nav, inventory, run=run, checkpoint=checkpoint, sample=sample, seed=seed,
-                         shards=shards, device=device, every=every, perception=perception,
-                         perception_seed=perception_seed)
+        cfg = EvalConfig(**{**options, "out": out})
         with progress_bar(f"eval {cfg.split}", None, "ep", enabled=progress) as bar:
             res = run_eval(cfg, bar.update)
     except (ValueError, FileNotFoundError, AlfredRootError, RunDirError) as e:

@@ -1,22 +1,24 @@
-"""The command line: train's flag table agrees with TrainConfig, choices agree with the jobs, --version,
---help keeps its bracketed words, one exit code per kind of error, results on stdout and bars on stderr,
---json, and grid's checks before anything runs."""
+"""The command line: the flag tables of train, preprocess and eval agree with their configs, choices agree
+with the jobs, --version, --help keeps its bracketed words, one exit code per kind of error, results on
+stdout and bars on stderr, --json, and grid's checks before anything runs."""
 
 from __future__ import annotations
 
+import importlib
 import json
 import re
 import subprocess
 import sys
 import typing
-from dataclasses import fields, is_dataclass
+from dataclasses import MISSING, fields, is_dataclass
 from pathlib import Path
 
+import pytest
 import typer.main
 from typer.testing import CliRunner
 
 from alfredmat import cli
-from alfredmat.cli import TRAIN_FLAGS, app, show_default
+from alfredmat.cli import TRAIN_FLAGS, app, show_default, split_list
 from alfredmat.train.config import TrainConfig
 
 # TrainConfig fields with no flag of their own: set with --config (a run's config.toml layout).
@@ -54,6 +56,37 @@ def test_every_train_flag_sets_one_config_field_with_its_default() -> None:
         assert not shown or shown in p.help, (name, p.help)
     unflagged = set(defaults) - set(targets) - {"out"}
     assert unflagged == {f for f in defaults if f in CONFIG_ONLY or f.startswith(CONFIG_ONLY_SECTIONS)}
+
+
+def _field_defaults(cls: type) -> dict[str, object]:
+    """Each field of a config dataclass and its default (... for a required one)."""
+    return {f.name: f.default if f.default is not MISSING else
+            f.default_factory() if f.default_factory is not MISSING else ... for f in fields(cls)}
+
+
+@pytest.mark.parametrize("command,table,own_defaults,config,config_only,own_options", [
+    ("preprocess", cli.PREPROCESS_FLAGS, {}, "alfredmat.preprocess.run:PreprocessConfig", {"show_progress"},
+     {"as_json"}),
+    ("eval", cli.EVAL_FLAGS, cli.EVAL_OWN_DEFAULTS, "alfredmat.evaluate.job:EvalConfig",
+     {"limits", "perception_profile"}, {"progress", "as_json"}),
+])
+def test_every_preprocess_and_eval_flag_sets_its_config_field(command, table, own_defaults, config, config_only,
+                                                              own_options) -> None:
+    """As for train: each option is one field of the command's config, with the field's default, except the
+    command-line defaults the table lists with their reason (eval --policy model: EvalConfig's is expert)."""
+    module, name = config.split(":")
+    defaults = _field_defaults(getattr(importlib.import_module(module), name))
+    params = {p.name: p for p in _command(command).params}
+    assert set(table) == set(params) - own_options  # every option is in the table, and only options
+    assert set(table) == set(defaults) - config_only  # one option per field, config_only set by the job itself
+    differ = set()
+    for opt, default in table.items():
+        p = params[opt]
+        assert p.required == (default is ...) and (default is ... or p.default == default), (opt, p.default)
+        field = defaults[opt]
+        if (split_list(default) if isinstance(field, tuple) else default) != field:
+            differ.add(opt)
+    assert differ == set(own_defaults)
 
 
 def test_choices_are_the_jobs_own() -> None:
