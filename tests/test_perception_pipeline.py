@@ -187,6 +187,44 @@ def test_report_robustness_table_and_plot(tmp_path) -> None:
     assert build_report([make_run(tmp_path, "alone", "none", 0, 0, [1, 0])]).robustness is None
 
 
+def test_report_measures_each_rows_loss_to_the_noise_against_hlsms(tmp_path) -> None:
+    """The loss (oracle − profile) and its difference to HLSM's, against sums over the outcome lists."""
+    from alfredmat.report import build_report, render_markdown, write_report
+
+    n = 60
+    oracle = [i % 2 == 1 for i in range(n)]
+    # HLSM loses every episode i ≡ 1 (mod 4) under `high`; MAT loses i ≡ 1 (mod 12) and gains episode 0
+    hlsm_high = [ok and i % 4 != 1 for i, ok in enumerate(oracle)]
+    mat_high = [(ok and i % 12 != 1) or i == 0 for i, ok in enumerate(oracle)]
+    dirs = []
+    for seed in range(2):
+        base = make_run(tmp_path, f"base-{seed}", "none", 0, seed, [int(x) for x in oracle])
+        mat = make_run(tmp_path, f"mat-{seed}", "l,g,s", 7, seed, [int(x) for x in oracle])
+        _add_profile(base, "high", hlsm_high)
+        _add_profile(mat, "high", mat_high)
+        dirs += [base, mat]
+    rep = build_report(dirs)
+    rob = rep.robustness
+    base_i = next(i for i, r in enumerate(rep.rows) if r.condition.perturb == "none")
+    mat_i = 1 - base_i
+    lost_hlsm = (sum(oracle) - sum(hlsm_high)) / n  # 15 / 60
+    lost_mat = (sum(oracle) - sum(mat_high)) / n  # (5 − 1) / 60
+    assert rob.loss[("valid_unseen", "high", base_i)]["SR"].mean == pytest.approx(lost_hlsm)
+    assert rob.loss[("valid_unseen", "high", mat_i)]["SR"].mean == pytest.approx(lost_mat)
+    d, lo, hi, p = rob.loss_delta[("valid_unseen", "high", mat_i)]["SR"]
+    assert d == pytest.approx(lost_mat - lost_hlsm) and lo < d < hi < 0 and p < 0.05
+    # GC: make_run's episodes complete 2 of 2 conditions on success, _add_profile's 2 of 2 or 1 of 2
+    gc_lost = rob.loss[("valid_unseen", "high", base_i)]["GC"].mean
+    assert gc_lost == pytest.approx(sum(1 for a, b in zip(oracle, hlsm_high) if a and not b) / (2 * n))
+    assert ("valid_unseen", "oracle", base_i) not in rob.loss  # the oracle loses nothing to itself
+    md = render_markdown(rep)
+    assert "What the noise cost" in md and f"{100 * (lost_mat - lost_hlsm):+.1f}" in md
+    write_report(rep, tmp_path / "rep")
+    header, *lines = (tmp_path / "rep" / "robustness.csv").read_text().splitlines()
+    assert header.endswith("loss,loss_lo,loss_hi,loss_delta,loss_delta_lo,loss_delta_hi,loss_delta_p")
+    assert any(",high,SR," in x and x.split(",")[-4] != "" for x in lines)
+
+
 def test_noisy_replay_equals_noisy_preprocessing_on_real_data(alfred_root, tmp_path) -> None:
     """On real valid_unseen trajectories: the noisy maps of preprocessing are those of the noisy replay, the
     world still judges the truth (the expert succeeds), and the noise acts on real scenes."""

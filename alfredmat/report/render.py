@@ -218,6 +218,31 @@ def render_robustness_markdown(rob: Robustness) -> str:
                           f"{c['GC'].text()} | {ds[0]} | {ds[1]} |\n")
         counts = ", ".join(f"{p} {rob.episodes[(split, p)]}" for p in rob.profiles if (split, p) in rob.episodes)
         out.write(f"\nEpisodes per profile: {counts}\n")
+        out.write(_loss_markdown(rob, split))
+    return out.getvalue()
+
+
+def _fmt_delta(d: tuple[float, float, float, float]) -> str:
+    return f"{100 * d[0]:+.1f} [{100 * d[1]:+.1f}, {100 * d[2]:+.1f}] (p={d[3]:.2f})"
+
+
+def _loss_markdown(rob: Robustness, split: str) -> str:
+    """What the noise cost each row (oracle − profile), and that loss against HLSM's."""
+    keys = [(prof, i) for i in range(len(rob.rows)) for prof in rob.profiles if (split, prof, i) in rob.loss]
+    if not keys:
+        return ""
+    out = io.StringIO()
+    out.write(f"\n#### What the noise cost, {SPLIT_NAMES[split]}: oracle − profile, points\n\n"
+              "The row's own loss on the same episodes and seeds (mean ± std over seeds [95% interval]), and "
+              "Δ loss = the row's loss − HLSM's loss at the same profile [95% interval] (p): **negative = the "
+              "row degrades less than HLSM**.\n\n"
+              "| method | profile | seeds | SR lost | GC lost | Δ SR lost vs HLSM | Δ GC lost vs HLSM |\n"
+              "|---|---|---|---|---|---|---|\n")
+    for prof, i in keys:
+        c, d = rob.loss[(split, prof, i)], rob.loss_delta.get((split, prof, i), {})
+        ds = [_fmt_delta(d[m]) if m in d else "—" for m in ("SR", "GC")]
+        out.write(f"| {rob.rows[i].condition.label} | {prof} | {c['SR'].n_seeds} | {c['SR'].text()} | "
+                  f"{c['GC'].text()} | {ds[0]} | {ds[1]} |\n")
     return out.getvalue()
 
 
@@ -226,14 +251,19 @@ def render_robustness_csv(rob: Robustness) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["method", "perturb", "optimizer", "alpha", "split", "profile", "metric", "seeds", "mean", "std",
-                "ci_lo", "ci_hi", "delta", "delta_lo", "delta_hi", "delta_p"])
+                "ci_lo", "ci_hi", "delta", "delta_lo", "delta_hi", "delta_p",
+                "loss", "loss_lo", "loss_hi", "loss_delta", "loss_delta_lo", "loss_delta_hi", "loss_delta_p"])
     for (split, prof, i), cells in rob.cells.items():
         c = rob.rows[i].condition
         for m, cell in cells.items():
             d = rob.delta.get((split, prof, i), {}).get(m)
+            loss = rob.loss.get((split, prof, i), {}).get(m)
+            ld = rob.loss_delta.get((split, prof, i), {}).get(m)
             w.writerow([c.label, c.perturb, c.optimizer, c.alpha, split, prof, m, cell.n_seeds, f"{cell.mean:.6f}",
                         f"{cell.std:.6f}", f"{cell.lo:.6f}", f"{cell.hi:.6f}",
-                        *([f"{x:.6f}" for x in d] if d else ["", "", "", ""])])
+                        *([f"{x:.6f}" for x in d] if d else [""] * 4),
+                        *([f"{x:.6f}" for x in (loss.mean, loss.lo, loss.hi)] if loss else [""] * 3),
+                        *([f"{x:.6f}" for x in ld] if ld else [""] * 4)])
     return buf.getvalue()
 
 

@@ -5,19 +5,24 @@ A run's oracle evaluation is `eval/<split>/results.json`, its evaluation under p
 For every row and profile the runs' seeds give mean ± std and the seed-paired difference to the HLSM
 baseline at the same profile (the statistics of the main table, on the episodes every run at that profile
 has); the measured noise of each profile (results.json's `perception`) is kept beside, so that a table is
-never read without what its noise did. Rendered by `render`, drawn by `plots`.
+never read without what its noise did.
+
+"Does MAT degrade more gracefully than HLSM?" is a difference of differences, asked directly: each row's
+*loss* to a profile (oracle − P, episode by episode on the same episodes and seeds) and the difference of
+that loss to the baseline's (negative = the row loses less than HLSM), with the statistics of the main
+table applied to the per-episode losses. Rendered by `render`, drawn by `plots`.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from alfredmat.alfred.perception import PROFILE_ORDER
-from alfredmat.report.runs import SPLITS, ReportError, Run, profile_dirs, read_results
+from alfredmat.report.runs import SPLITS, ReportError, Run, SplitOutcome, profile_dirs, read_results
 from alfredmat.report.stats import Cell, Report, Row, boot_indices, cells_of, paired_delta
 
 NOISE_KEYS = ("missed_fraction", "confused_fraction", "spurious_per_episode", "depth_shift_m_mean")
@@ -34,6 +39,10 @@ class Robustness:
     episodes: dict[tuple[str, str], int]  # (split, profile) → common episodes
     noise: dict[str, dict[str, float]]  # profile → measured noise (mean over the runs' results.json)
     rows: list[Row]
+    # (split, profile, row index) → metric → the row's loss to the noise, oracle − profile (profiles ≠ oracle)
+    loss: dict[tuple[str, str, int], dict[str, Cell]] = field(default_factory=dict)
+    # ... → metric → the row's loss − the baseline's loss: Δ, 95% interval, p (negative: degrades less)
+    loss_delta: dict[tuple[str, str, int], dict[str, tuple[float, float, float, float]]] = field(default_factory=dict)
 
 
 def _order(names: set[str]) -> list[str]:
@@ -70,7 +79,39 @@ def build_robustness(rep: Report) -> Robustness | None:
                 rob.cells[(split, prof, i)] = cells_of(rs, split, keys, idx)
                 if base_i is not None and base_i in runs and i != base_i:
                     rob.delta[(split, prof, i)] = paired_delta(rs, runs[base_i], split, keys, idx)
+            if prof != "oracle":
+                _add_losses(rob, split, prof, runs, keys, base_i)
     return rob
+
+
+def _add_losses(rob: Robustness, split: str, prof: str, noisy: dict[int, list[Run]], keys: list,
+                base_i: int | None) -> None:
+    """Each row's loss to `prof` and its difference to the baseline's, on the episodes that every run has
+    under both the oracle and `prof`."""
+    oracle = {i: rob.rows[i].runs for i in noisy}
+    keys = [k for k in keys if all(k in r.splits[split].success for rs in oracle.values() for r in rs)]
+    if not keys:
+        return
+    idx = boot_indices(len(keys))
+    lost = {i: loss_runs(oracle[i], rs, split, keys) for i, rs in noisy.items()}
+    for i, rs in lost.items():
+        rob.loss[(split, prof, i)] = cells_of(rs, split, keys, idx)
+        if base_i is not None and base_i in lost and i != base_i:
+            rob.loss_delta[(split, prof, i)] = paired_delta(rs, lost[base_i], split, keys, idx)
+
+
+def loss_runs(oracle: list[Run], noisy: list[Run], split: str, keys: list) -> list[Run]:
+    """Runs whose outcome on each episode is what the noise took away (oracle − noisy, per seed): their
+    SR is the success rate lost, their GC the goal conditions lost over the same totals."""
+    by_seed = {r.seed: r for r in noisy}
+    out = []
+    for r in oracle:
+        o, n = r.splits[split], by_seed[r.seed].splits[split]
+        out.append(replace(r, splits={split: SplitOutcome(
+            success={k: o.success[k] - n.success[k] for k in keys},
+            completed={k: o.completed[k] - n.completed[k] for k in keys},
+            total={k: o.total[k] for k in keys}, task_type={})}))
+    return out
 
 
 def _at(runs: list[Run], dirs: list[dict[str, Path]], prof: str, split: str) -> list[Run]:
