@@ -1,0 +1,152 @@
+"""Reading run directories: a training run's config.toml (through train's own loader), its evaluations'
+results.json (eval/<split>/, and eval-<profile>/<split>/ under perception noise) and MAT's diagnostics,
+into `Run`s.
+
+Everything the report knows about a run comes through here; the statistics never open a file.
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from alfredmat.condition import Condition
+from alfredmat.defaults import DEFAULT_EPSILON_RATIO
+from alfredmat.train.config import config_from_dict, flatten, read_config_file
+
+SPLITS = ("valid_unseen", "valid_seen")
+SPLIT_NAMES = {"valid_unseen": "valid unseen", "valid_seen": "valid seen"}
+
+
+class ReportError(ValueError):
+    """A run directory that cannot be reported."""
+
+
+@dataclass
+class SplitOutcome:
+    """Per-episode outcomes of one run on one split, keyed by (trial, repeat_idx)."""
+
+    success: dict[tuple[str, int], float]
+    completed: dict[tuple[str, int], float]
+    total: dict[tuple[str, int], float]
+    task_type: dict[tuple[str, int], str]
+    f1: dict[str, float] = field(default_factory=dict)
+    f1_support: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass
+class Run:
+    """One run directory's condition, seed and outcomes."""
+
+    path: str
+    condition: Condition
+    seed: int
+    splits: dict[str, SplitOutcome]
+    settings: dict[str, str] = field(default_factory=dict)
+    diagnostics: dict[str, float] = field(default_factory=dict)  # MAT's, from metrics.jsonl (`read_diagnostics`)
+
+
+DIAGNOSTICS = ("delta_ratio_l", "delta_ratio_g", "delta_ratio_s", "adv_gain", "kl")
+
+
+# Settings that name the row or the seed, or that say where things were, not how they were made.
+_NOT_SETTINGS = {"out", "seed", "progress", "data.shards", "data.workers", "adversarial.perturb",
+                 "adversarial.alpha", "adversarial.optimizer", "adversarial.literal_step", "adversarial.step",
+                 "adversarial.epsilon_ratio", "adversarial.epsilon"}
+_EVAL_SETTINGS = ("policy", "every", "limit", "sample", "max_subgoals", "expert_nav")
+
+
+def _settings(raw: dict, run_dir: Path) -> dict[str, str]:
+    """The training settings its config.toml spells out (dotted keys) and its evaluation's subset options."""
+    flat = {k: ",".join(map(str, v)) if isinstance(v, list) else str(v)
+            for k, v in flatten(raw).items() if k not in _NOT_SETTINGS}
+    ev = run_dir / "eval" / "valid_unseen" / "config.toml"
+    if ev.is_file():
+        try:
+            eval_cfg = read_config_file(ev)
+        except tomllib.TOMLDecodeError as e:
+            raise ReportError(f"{ev}: cannot read ({e})") from None
+        flat.update({f"eval.{k}": str(eval_cfg[k]) for k in _EVAL_SETTINGS if k in eval_cfg})
+    return flat
+
+
+def read_run(run_dir: str | Path) -> Run:
+    """Read one run directory; raises ReportError naming the file and the reason. Its config.toml is
+    read as train reads it (`config_from_dict`: the same defaults, checks and renamed settings)."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise ReportError(f"{run_dir}: not a run directory")
+    cfg_path = run_dir / "config.toml"
+    try:
+        raw = read_config_file(cfg_path)
+        cfg = config_from_dict(raw)
+    except (OSError, ValueError, TypeError) as e:  # TOMLDecodeError is a ValueError
+        raise ReportError(f"{cfg_path}: cannot read ({e})") from None
+    adv = cfg.adversarial  # a run from before the ratio keeps its absolute ε as `epsilon`
+    ratio = 0.0 if abs(adv.epsilon_ratio - DEFAULT_EPSILON_RATIO) < 1e-12 else adv.epsilon_ratio  # 0: the default
+    cond = Condition(adv.perturb, adv.alpha, adv.optimizer, adv.step, ratio, adv.epsilon)
+    splits = {}
+    for split in SPLITS:
+        res = run_dir / "eval" / split / "results.json"
+        if res.exists():
+            splits[split] = read_results(res)
+    if not splits:
+        raise ReportError(f"{run_dir}: no eval/<split>/results.json")
+    diagnostics = read_diagnostics(run_dir / "metrics.jsonl")
+    archived = run_dir / "diagnostics.json"  # an archived run (`alfredmat.archive`) keeps the figures, not the steps
+    if not diagnostics and archived.is_file():
+        data = json.loads(archived.read_text())
+        diagnostics = {k: float(v) for k, v in data.items() if k in DIAGNOSTICS or k == "steps"}
+    return Run(str(run_dir), cond, cfg.seed, splits, _settings(raw, run_dir), diagnostics)
+
+
+def read_diagnostics(path: Path, tail: float = 0.1) -> dict[str, float]:
+    """MAT's diagnostics (DIAGNOSTICS) averaged over the last `tail` fraction of a run's steps; {} without them."""
+    if not path.is_file():
+        return {}
+    rows = []
+    for line in path.read_text().splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue  # a line cut by a crash
+    rows = [r for r in rows if all(k in r for k in DIAGNOSTICS)]
+    if not rows:
+        return {}
+    last = rows[-max(1, int(round(len(rows) * tail))):]
+    return {k: float(np.mean([r[k] for r in last])) for k in DIAGNOSTICS} | {"steps": float(len(rows))}
+
+
+def read_results(path: Path) -> SplitOutcome:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise ReportError(f"{path}: cannot read ({e})") from None
+    out = SplitOutcome({}, {}, {}, {})
+    for name, ok in (("successes", 1.0), ("failures", 0.0)):
+        for ep in data.get(name, []):
+            key = (str(ep["trial"]), int(ep["repeat_idx"]))
+            out.success[key] = ok
+            out.completed[key] = float(ep["completed_goal_conditions"])
+            out.total[key] = float(ep["total_goal_conditions"])
+            out.task_type[key] = str(ep.get("type", ""))
+    out.f1 = {k: float(v) for k, v in (data.get("per_subgoal_f1") or {}).items()}
+    f1_file = path.parent / "f1.json"
+    if f1_file.is_file():
+        per_type = json.loads(f1_file.read_text()).get("per_type", {})
+        out.f1_support = {k: int(v.get("support", 0)) for k, v in per_type.items()}
+    return out
+
+
+def profile_dirs(run_dir: str | Path) -> dict[str, Path]:
+    """Profile name → the run's evaluation directory under it (eval/ is the oracle's)."""
+    run_dir = Path(run_dir)
+    out = {"oracle": run_dir / "eval"} if (run_dir / "eval").is_dir() else {}
+    for d in sorted(run_dir.glob("eval-*")):
+        if d.is_dir():
+            out[d.name.removeprefix("eval-")] = d
+    return out
