@@ -194,3 +194,20 @@ def test_minilm_loads_offline_or_names_the_extra(monkeypatch) -> None:
     monkeypatch.setattr(builtins, "__import__", no_minilm)
     with pytest.raises(LanguageModelError, match=r"alfredmat\[minilm\]"):
         resolve_language_model("minilm", [])
+
+
+def test_history_longer_than_the_position_table_keeps_its_first_rows() -> None:
+    """An evaluated agent that loops can pass 128 subgoals in one episode (a valid_seen episode did): the
+    history encoder runs on, and by causality its first rows equal those of the shorter history."""
+    from alfredmat.model.encoders import HistoryEncoder
+
+    torch.manual_seed(0)
+    enc = HistoryEncoder(small_model_config(), max_len=128).eval()
+    cfg = enc.cfg
+    types = torch.randint(0, cfg.num_types, (2, 200))
+    args = torch.randint(0, cfg.num_classes, (2, 200))
+    with torch.no_grad():
+        long = enc(types, args)
+        short = enc(types[:, :128], args[:, :128])
+    assert long.shape == (2, 200, cfg.hidden)
+    assert torch.allclose(long[:, :128], short, atol=1e-5)

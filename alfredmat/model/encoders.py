@@ -60,7 +60,9 @@ class HistoryEncoder(nn.Module):
         e, t = hist_types.shape
         past = (self.type_proj(F.one_hot(hist_types[:, :-1], self.cfg.num_types).float())
                 + self.arg_proj(F.one_hot(hist_args[:, :-1], self.cfg.num_classes).float()))  # (E, T-1, D)
-        x = torch.cat([self.start.expand(e, 1, -1), past], dim=1) + self.positions[:t]  # (E, T, D)
+        # an agent that loops can pass max_len subgoals in one episode: longer positions, same first rows
+        pos = self.positions if t <= self.positions.shape[0] else sinusoidal_positions(t, self.cfg.hidden).to(past)
+        x = torch.cat([self.start.expand(e, 1, -1), past], dim=1) + pos[:t]  # (E, T, D)
         causal = nn.Transformer.generate_square_subsequent_mask(t, device=x.device, dtype=x.dtype)
         for layer in self.layers:
             x = layer(x, causal)
