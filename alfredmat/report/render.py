@@ -212,8 +212,7 @@ def render_robustness_markdown(rob: Robustness) -> str:
                 if c is None:
                     continue
                 d = rob.delta.get((split, prof, i), {})
-                ds = [f"{100 * d[m][0]:+.1f} [{100 * d[m][1]:+.1f}, {100 * d[m][2]:+.1f}] (p={d[m][3]:.2f})"
-                      if m in d else "—" for m in ("SR", "GC")]
+                ds = [_fmt_delta(d[m]) if m in d else "—" for m in ("SR", "GC")]
                 out.write(f"| {row.condition.label} | {prof} | {c['SR'].n_seeds} | {c['SR'].text()} | "
                           f"{c['GC'].text()} | {ds[0]} | {ds[1]} |\n")
         counts = ", ".join(f"{p} {rob.episodes[(split, p)]}" for p in rob.profiles if (split, p) in rob.episodes)
