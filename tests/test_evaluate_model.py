@@ -70,3 +70,12 @@ def test_per_type_scores_by_hand():
     assert s["PickupObject"].precision == 0.5 and s["PickupObject"].recall == 0.5 and s["PickupObject"].support == 2
     assert s["PutObject"].precision == pytest.approx(2 / 3) and s["PutObject"].recall == 1.0
     assert s["Stop"].f1 == 0.0 and "OpenObject" not in s
+
+
+def test_a_missing_checkpoint_fails_before_anything_is_written(alfred_root, tmp_path):
+    """`eval --run /bad` used to create --out (config, identity, an empty episodes.jsonl) and build the
+    static-object inventory before it noticed that there was no model to evaluate."""
+    out = tmp_path / "out"
+    with pytest.raises(Exception, match="no checkpoint"):
+        _eval(tmp_path / "no-such-run", alfred_root, out, limit=1)
+    assert not out.exists()

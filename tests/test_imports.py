@@ -13,7 +13,6 @@ from collections import defaultdict
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "alfredmat"
-PENDING: set[tuple[str, str]] = set()  # (unit, unit) imports still to be removed
 
 
 def _unit(module: str) -> str | None:
@@ -94,11 +93,9 @@ def test_the_command_line_starts_without_torch() -> None:
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 
-def test_no_import_cycle_but_the_pending_one() -> None:
-    """Without the imports still pending removal (none now), the units form no cycle."""
-    edges = _layered(_imports())
-    edges["sim"] = {v for v in edges.get("sim", set()) if ("sim", v) not in PENDING}
-    assert _cycles(edges) == []
+def test_no_import_cycle() -> None:
+    """The units form no cycle."""
+    assert _cycles(_layered(_imports())) == []
 
 
 def test_the_world_imports_no_job() -> None:

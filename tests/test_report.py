@@ -226,3 +226,29 @@ def test_table4_shows_the_papers_values_beside_each_row(grid):
     table4 = md[md.index("## Table 4 analog"):]
     assert "| *paper's Table 4: F1* | *0.963* | *0.963* | *0.905* | *0.998* | *0.981* | *0.998* | *0.890* |" in table4
     assert "*1348*" in table4 and "*110*" in table4
+
+
+def test_settings_name_only_what_acted_and_epochs_as_a_bound(tmp_path):
+    """A frozen-MiniLM run stopped by max_steps: the tiny model's shape and the expert's navigation
+    choice did nothing, and `epochs = 6` was only an upper bound."""
+    runs = [make_run(tmp_path, "b", "none", 0, 0, [1, 0], lm="minilm"), make_run(tmp_path, "m", "l,g,s", 7, 0, [1, 1], lm="minilm")]
+    for d in runs:
+        cfg = (d / "config.toml").read_text().replace("epochs = 1\n", "epochs = 6\nmax_steps = 2000\n")
+        (d / "config.toml").write_text(cfg.replace('name = "minilm"\n', 'name = "minilm"\n[lm.tiny]\nhidden = 128\n'))
+        (d / "eval" / "valid_unseen" / "config.toml").write_text('policy = "model"\nexpert_nav = "expert"\nevery = 1\n')
+    shared = build_report(runs).shared
+    assert not any(k.startswith("lm.tiny.") for k in shared) and "eval.expert_nav" not in shared
+    assert shared["max_steps"] == "2000" and shared["eval.policy"] == "model" and shared["eval.every"] == "1"
+    assert shared["epochs"].startswith("6 (a bound: max_steps=2000")
+    tiny = make_run(tmp_path, "t", "none", 0, 1, [1, 0])  # with the tiny model its shape is a setting
+    (tiny / "config.toml").write_text((tiny / "config.toml").read_text().replace(
+        'name = "tiny"\n', 'name = "tiny"\n[lm.tiny]\nhidden = 128\n'))
+    assert build_report([tiny]).shared["lm.tiny.hidden"] == "128" and build_report([tiny]).shared["epochs"] == "1"
+
+
+def test_detectable_difference_is_not_claimed_when_nothing_varied(tmp_path):
+    """Both rows at SR 0 and the same GC on every episode: SE 0, so the MDD is `n/a`, not `≥ 0.0`."""
+    runs = [make_run(tmp_path, "b", "none", 0, 0, [0, 0, 0]), make_run(tmp_path, "m", "l,g,s", 7, 0, [0, 0, 0])]
+    md = render_markdown(build_report(runs))
+    table = md.split("what this design can detect")[1].split("\n\n")[2]
+    assert "n/a" in table and "≥ 0.0" not in table

@@ -206,6 +206,8 @@ def evaluate_episode(ar: AlfredRoot, ep: Episode, cfg: EvalConfig, states_dir: P
 def run(cfg: EvalConfig, progress: Callable[[int, int], Any] | None = None) -> dict[str, Any]:
     """Evaluate the split (resuming), write results.json, return it."""
     ar = AlfredRoot.find(cfg.alfred_root)
+    if cfg.policy == "model":  # a missing or broken checkpoint fails before anything is written or built
+        _predictor(cfg.checkpoint or cfg.run, cfg.device)
     rundir = RunDir(Path(cfg.out))
     rundir.record(cfg.identity(), asdict(cfg))
     episodes = select_episodes(ar.episodes(cfg.split), cfg.every, cfg.limit)

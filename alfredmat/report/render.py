@@ -69,7 +69,8 @@ def _detectable_markdown(rep: Report) -> str:
               f"that these seeds and episodes would detect with {POWER:.0%} power at p < {LEVEL:g} (two-sided), "
               "(z₀.₉₇₅ + z₀.₈) × SE, with SE from the runs' own seed-to-seed and episode-to-episode variance "
               "(two-way random effects; seeds paired where both sides ran the same seeds). `≥` marks a lower "
-              "bound: with one seed a side the seed variance is not measured. A Δ inside ±MDD with p ≥ 0.05 is "
+              "bound: with one seed a side the seed variance is not measured; `n/a`: neither side's outcomes vary "
+              "(e.g. SR 0 on every episode), so no difference can be sized. A Δ inside ±MDD with p ≥ 0.05 is "
               "a null this design could not have resolved; it does not show that the effect is absent.\n\n")
     head = ["method", "seeds"] + [f"{SPLIT_NAMES[s]} {m}" for s in splits
                                   for m in ("Δ SR", "MDD SR", "Δ GC", "MDD GC")]

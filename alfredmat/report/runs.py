@@ -71,7 +71,20 @@ def _settings(raw: dict, run_dir: Path) -> dict[str, str]:
         except tomllib.TOMLDecodeError as e:
             raise ReportError(f"{ev}: cannot read ({e})") from None
         flat.update({f"eval.{k}": str(eval_cfg[k]) for k in _EVAL_SETTINGS if k in eval_cfg})
-    return flat
+    return _only_what_acted(flat)
+
+
+def _only_what_acted(flat: dict[str, str]) -> dict[str, str]:
+    """Leave out settings that had no effect on the run, and say when `epochs` was only a bound, so
+    the settings list is never read as `6 epochs` for a run that `max_steps` stopped long before."""
+    out = dict(flat)
+    if out.get("lm.name", "tiny") != "tiny":  # the tiny model's shape, unused by another language model
+        out = {k: v for k, v in out.items() if not k.startswith("lm.tiny.")}
+    if out.get("eval.policy", "expert") != "expert":  # navigation choice of the expert policy only
+        out.pop("eval.expert_nav", None)
+    if out.get("max_steps", "0") not in ("0", "") and "epochs" in out:
+        out["epochs"] = f"{out['epochs']} (a bound: max_steps={out['max_steps']} stops first when it is sooner)"
+    return out
 
 
 def read_run(run_dir: str | Path) -> Run:

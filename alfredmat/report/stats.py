@@ -110,7 +110,10 @@ class Detectable:
     seeds_measured: bool  # False with one seed per side: the seed-to-seed part is unmeasured, mdd a lower bound
 
     def text(self) -> str:
-        """`±x.x` in points, `≥` when the seed variance could not be measured."""
+        """`x.x` in points, `≥` when the seed variance could not be measured, `n/a` when nothing varied
+        (e.g. both sides at SR 0 on every episode): a zero there would claim a perfect design."""
+        if self.se == 0.0:
+            return "n/a"
         return ("" if self.seeds_measured else "≥ ") + f"{100 * self.mdd:.1f}"
 
 
