@@ -226,14 +226,15 @@ def run_cell(cfg: GridConfig, spec: CellSpec, states: dict[str, str],
         states[spec.name] = "done (kept)"
         return "done"
     resume = (run / "checkpoints" / "last").is_file()
-    trained = _trained(run)
+    done_before = _done_record(run)
+    trained = done_before is not None
     if not resume and not trained and run.exists():
         shutil.rmtree(run)  # killed before its first checkpoint: nothing to keep, start the cell afresh
     cmds = cell_commands(cfg, spec, resume=resume)
     # a cell finished before (say, under fewer perception profiles) is not retrained; finished evaluations stay
     todo = [not trained] + [not r.exists() for r in eval_results(cfg, spec)]
     # a trained cell's seconds so far (its training, earlier evaluations): cell.json's figure stays the total
-    before = json.loads((run / "cell.json").read_text()).get("seconds", 0.0) if trained else 0.0
+    before = done_before.get("seconds", 0.0) if done_before is not None else 0.0
     run.mkdir(parents=True, exist_ok=True)
     grid_dir = Path(cfg.out)
     atomic_write_text(grid_dir / "commands" / f"{spec.name}.sh", "\n".join(shlex.join(c) for c in cmds) + "\n")
@@ -259,10 +260,11 @@ def run_cell(cfg: GridConfig, spec: CellSpec, states: dict[str, str],
     return "done"
 
 
-def _trained(run: Path) -> bool:
-    """Whether the cell's chain finished once (its cell.json says done): its training is complete."""
+def _done_record(run: Path) -> dict | None:
+    """The cell's cell.json when its chain finished once (status done: its training is complete), else None."""
     rec = run / "cell.json"
-    return rec.is_file() and json.loads(rec.read_text()).get("status") == "done"
+    data = json.loads(rec.read_text()) if rec.is_file() else {}
+    return data if data.get("status") == "done" else None
 
 
 def _eval_label(cmd: list[str]) -> str:

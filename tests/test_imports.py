@@ -99,7 +99,6 @@ def test_no_import_cycle() -> None:
 
 
 def test_the_world_imports_no_job() -> None:
-    """alfredmat.sim is the world: it imports nothing from evaluate, train or model (and so no cycle)."""
+    """alfredmat.sim is the world: it imports nothing from evaluate, train or model."""
     edges = _layered(_imports())
     assert not edges.get("sim", set()) & {"evaluate", "train", "model"}
-    assert _cycles(edges) == []
