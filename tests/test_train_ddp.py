@@ -45,8 +45,11 @@ def _rank_worker(rank: int, world: int, shards: str, store: str, out: str) -> No
     allreduce_gradients(list(model.parameters()), world)
     if rank == 0:
         torch.save(_flat_grads(model), out)
-    dist.barrier()  # no rank tears gloo down while another still uses it (a rank once aborted in teardown)
+    dist.barrier()  # no rank tears gloo down while another still uses it
     dist.destroy_process_group()
+    # Skip the interpreter's finalisation: gloo threads still alive then abort the process (seen twice
+    # under load, SIGABRT after this rank's work was done); the result file is already written.
+    os._exit(0)
 
 
 def test_two_ranks_match_single_process_gradients(tmp_path, synthetic_shards) -> None:

@@ -41,6 +41,18 @@ def setup_distributed(device: str) -> Dist:
     return Dist(rank, world, dev)
 
 
+def teardown_distributed(d: Dist, finished: bool) -> None:
+    """Leave the process group before the interpreter exits.
+
+    Gloo's worker threads outliving Python's finalisation abort the process (SIGABRT after a run that
+    succeeded); a finished run first waits for every rank so none tears gloo down under another.
+    """
+    if d.world > 1 and dist.is_initialized():
+        if finished:
+            dist.barrier()
+        dist.destroy_process_group()
+
+
 def allreduce_gradients(params: list[torch.nn.Parameter], world: int) -> None:
     """Average gradients over ranks in one flat buffer.
 

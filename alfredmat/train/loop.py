@@ -34,6 +34,7 @@ from alfredmat.train.dist import (
     mean_over_ranks,
     set_rng_state,
     setup_distributed,
+    teardown_distributed,
 )
 from alfredmat.train.rundir import MetricsLog, check_run_dir, save_tiny_lm, write_record
 from alfredmat.util.progress import Bar, progress_bar
@@ -165,15 +166,20 @@ def run(cfg: TrainConfig, resume: bool = False) -> dict:
         save_tiny_lm(*fresh, run_dir)
     if d.world > 1:
         dist.barrier()
-    state = setup(cfg, d, payload, fresh)
-    ds = EpisodeDataset(split)
-    log = MetricsLog(run_dir, d, state.step if resume else None)
-    per_epoch = len(epoch_batches(len(ds), cfg.data.batch_size, cfg.seed, 0, d))
-    total = cfg.epochs * per_epoch if not cfg.max_steps else min(cfg.max_steps, cfg.epochs * per_epoch)
-    with progress_bar("train", total, "steps", enabled=cfg.progress and d.main, done=state.step,
-                      fields={"loss": "loss -", "adv": ""}) as bar:
-        while state.epoch < cfg.epochs and not (cfg.max_steps and state.step >= cfg.max_steps):
-            if not _run_epoch(state, ds, cfg, d, log, bar):
-                break
+    finished = False
+    try:
+        state = setup(cfg, d, payload, fresh)
+        ds = EpisodeDataset(split)
+        log = MetricsLog(run_dir, d, state.step if resume else None)
+        per_epoch = len(epoch_batches(len(ds), cfg.data.batch_size, cfg.seed, 0, d))
+        total = cfg.epochs * per_epoch if not cfg.max_steps else min(cfg.max_steps, cfg.epochs * per_epoch)
+        with progress_bar("train", total, "steps", enabled=cfg.progress and d.main, done=state.step,
+                          fields={"loss": "loss -", "adv": ""}) as bar:
+            while state.epoch < cfg.epochs and not (cfg.max_steps and state.step >= cfg.max_steps):
+                if not _run_epoch(state, ds, cfg, d, log, bar):
+                    break
+        finished = True
+    finally:
+        teardown_distributed(d, finished)
     return {"step": state.step, "epoch": state.epoch, "run_dir": str(run_dir),
             "checkpoint": str(resolve_checkpoint(run_dir)) if d.main else ""}
