@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import shutil
 from pathlib import Path
@@ -9,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from alfredmat.report import ReportError, build_report, read_run, render_markdown, write_report
+from alfredmat.report import ReportError, build_report, read_run, render_csv, render_markdown, write_report
 
 TYPES = ["pick_and_place_simple", "look_at_obj_in_light"]
 
@@ -252,3 +254,6 @@ def test_detectable_difference_is_not_claimed_when_nothing_varied(tmp_path):
     md = render_markdown(build_report(runs))
     table = md.split("what this design can detect")[1].split("\n\n")[2]
     assert "n/a" in table and "≥ 0.0" not in table
+    rows = [r for r in csv.DictReader(io.StringIO(render_csv(build_report(runs)))) if r["delta_se"]]
+    zero = [r for r in rows if float(r["delta_se"]) == 0.0]
+    assert zero and all(r["mdd"] == "" for r in zero)  # the csv claims no zero MDD either
