@@ -190,6 +190,9 @@ def report(
     archive: str | None = typer.Option(None, help="Also write slim copies of the reported runs here (per-episode "
                                        "outcomes, F1, configs, MAT diagnostics; ~0.1 MB a split), which this command "
                                        "reads like the runs: small enough to commit next to the report."),
+    baseline: str | None = typer.Option(None, help="Compare every row with this one (its grid name, e.g. mat-lgs-a7) "
+                                        "instead of HLSM: the ablation rows against full MAT. Robustness stays "
+                                        "against HLSM."),
     as_json: bool = typer.Option(False, "--json", help="Print the files written and the runs left out as one JSON "
                                                        "object."),
 ) -> None:
@@ -198,7 +201,7 @@ def report(
     from alfredmat.util.provenance import write_record
 
     try:
-        rep = build_report(run_dirs)
+        rep = build_report(run_dirs, baseline)
         files = write_report(rep, out, split_list(format))
         files.append(write_record(out))  # the provenance record (command, commit, versions)
         if archive:

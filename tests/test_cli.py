@@ -191,3 +191,6 @@ def test_preprocess_and_report_json(tiny_alfred, tmp_path) -> None:
     summary = json.loads(res.stdout)
     assert [Path(f).name for f in summary["files"]][0] == "report.md" and len(summary["skipped"]) == 1
     assert "left out" in res.stderr
+    res = CliRunner().invoke(app, ["report", *map(str, runs), "--out", str(tmp_path / "rep2"), "--baseline", "villa-lgs-a7"])
+    assert res.exit_code != 0 and "--baseline villa-lgs-a7: no row of that name among the runs (rows: hlsm)" in res.output
+    assert not (tmp_path / "rep2").exists()  # nothing written for a wrong option

@@ -257,3 +257,29 @@ def test_detectable_difference_is_not_claimed_when_nothing_varied(tmp_path):
     rows = [r for r in csv.DictReader(io.StringIO(render_csv(build_report(runs)))) if r["delta_se"]]
     zero = [r for r in rows if float(r["delta_se"]) == 0.0]
     assert zero and all(r["mdd"] == "" for r in zero)  # the csv claims no zero MDD either
+
+
+def test_baseline_option_compares_every_row_with_the_named_row(tmp_path):
+    """`--baseline mat-lgs-a7`: each Δ is the row's mean success minus full MAT's on the same episodes
+    (computed here from the successes written), HLSM included; the MAT row has none; a wrong name fails."""
+    rng = np.random.default_rng(1)
+    outcomes = {name: [list(rng.random(30) < p) for _ in range(2)] for name, p in
+                (("hlsm", 0.3), ("mat", 0.6), ("nos", 0.45))}
+    dirs = []
+    for seed in range(2):
+        dirs.append(make_run(tmp_path, f"hlsm-s{seed}", "none", 0, seed, outcomes["hlsm"][seed]))
+        dirs.append(make_run(tmp_path, f"mat-s{seed}", "l,g,s", 7, seed, outcomes["mat"][seed]))
+        dirs.append(make_run(tmp_path, f"nos-s{seed}", "l,g", 7, seed, outcomes["nos"][seed]))
+    rep = build_report(dirs, baseline="mat-lgs-a7")
+    by = {r.condition.name: r for r in rep.rows}
+    assert not by["mat-lgs-a7"].delta and not by["mat-lgs-a7"].detectable
+    mat_rate = np.mean(outcomes["mat"])
+    for name, key in (("hlsm", "hlsm"), ("mat-lg-a7", "nos")):
+        want = np.mean(outcomes[key]) - mat_rate
+        assert by[name].delta["valid_unseen"]["SR"][0] == pytest.approx(want)
+        assert by[name].detectable["valid_unseen"]["SR"].mdd > 0
+    assert "Δ = difference to the baseline (MAT δ={l,g,s} α=7)" in render_markdown(rep)
+    default = build_report(dirs)
+    assert default.rows[1].delta["valid_unseen"]["SR"][0] == pytest.approx(mat_rate - np.mean(outcomes["hlsm"]))
+    with pytest.raises(ReportError, match="--baseline mat-lgs-a9: no row of that name"):
+        build_report(dirs, baseline="mat-lgs-a9")

@@ -20,11 +20,14 @@ def _sort_key(c: Condition) -> tuple:
             c.alpha, c.epsilon_text)
 
 
-def build_report(run_dirs: list[str | Path]) -> Report:
+def build_report(run_dirs: list[str | Path], baseline: str | None = None) -> Report:
     """Read the runs and compute every table; a pure function of the directories' files.
 
     A directory that cannot be read (a cell still training, a broken results file) is left out and
-    named in `skipped`, so a report of a running grid shows the finished cells.
+    named in `skipped`, so a report of a running grid shows the finished cells. Every Δ and MDD is
+    against HLSM, or against the row whose grid name (`Condition.name`, e.g. "mat-lgs-a7") is
+    `baseline`: the ablation question (which perturbations matter) compares with the full MAT row.
+    The robustness tables stay against HLSM.
     """
     runs, skipped = [], []
     for d in run_dirs:
@@ -46,7 +49,14 @@ def build_report(run_dirs: list[str | Path]) -> Report:
         groups.setdefault(r.condition, []).append(r)
     keys = {s: sorted(set.intersection(*(set(r.splits[s].success) for r in runs))) for s in splits}
     idx = {s: boot_indices(len(keys[s])) for s in splits if keys[s]}
-    base = next((g for c, g in groups.items() if c.baseline), None)
+    if baseline is None:
+        base_cond = next((c for c in groups if c.baseline), None)
+    else:
+        base_cond = next((c for c in groups if c.name == baseline), None)
+        if base_cond is None:
+            names = ", ".join(sorted(c.name for c in groups)) or "none"
+            raise ReportError(f"--baseline {baseline}: no row of that name among the runs (rows: {names})")
+    base = groups[base_cond] if base_cond is not None else None
     rows = [row_stats(c, groups[c], base, splits, keys, idx) for c in sorted(groups, key=_sort_key)]
     best = {}
     for s in splits:
@@ -58,7 +68,7 @@ def build_report(run_dirs: list[str | Path]) -> Report:
     values = {k: {r.settings.get(k, "—") for r in runs} for k in all_keys}
     shared = {k: next(iter(v)) for k, v in values.items() if len(v) == 1}
     rep = Report(rows, {s: len(keys[s]) for s in splits}, best, shared, [k for k, v in values.items() if len(v) > 1],
-                 skipped)
+                 skipped, baseline=base_cond.label if base_cond is not None else "")
     rep.robustness = build_robustness(rep)
     return rep
 

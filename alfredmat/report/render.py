@@ -28,7 +28,7 @@ def render_markdown(rep: Report, settings: bool = True) -> str:
     out = io.StringIO()
     out.write("## Table 3 analog: success rate (SR) and goal-condition rate (GC), %\n\n")
     out.write("mean ± std over seeds [95% bootstrap interval, seeds and episodes resampled]; **bold** = best mean in "
-              "the column; Δ = difference to the baseline on the same episodes [95% bootstrap interval, episodes "
+              f"the column; Δ = difference to {_baseline_text(rep)} on the same episodes [95% bootstrap interval, episodes "
               "paired, and seeds paired where both sides ran the same seeds] (two-sided bootstrap p).\n\n")
     head = ["method", "seeds", "MAT", "δ_l", "δ_g", "δ_s"]
     for s in splits:
@@ -58,6 +58,11 @@ def render_markdown(rep: Report, settings: bool = True) -> str:
     return out.getvalue()
 
 
+def _baseline_text(rep: Report) -> str:
+    """"the baseline (HLSM (no perturbation))": the row every Δ is against, named."""
+    return f"the baseline ({rep.baseline})" if rep.baseline else "the baseline"
+
+
 def _detectable_markdown(rep: Report) -> str:
     """Per comparison with the baseline: Δ, p, and the smallest difference the design would detect."""
     rows = [r for r in rep.rows if r.detectable]
@@ -65,7 +70,7 @@ def _detectable_markdown(rep: Report) -> str:
         return ""
     splits = [s for s in SPLITS if s in rep.episodes]
     out = io.StringIO()
-    out.write(f"\n### Against the baseline: what this design can detect\n\nMDD = the smallest true difference "
+    out.write(f"\n### Against {_baseline_text(rep)}: what this design can detect\n\nMDD = the smallest true difference "
               f"that these seeds and episodes would detect with {POWER:.0%} power at p < {LEVEL:g} (two-sided), "
               "(z₀.₉₇₅ + z₀.₈) × SE, with SE from the runs' own seed-to-seed and episode-to-episode variance "
               "(two-way random effects; seeds paired where both sides ran the same seeds). `≥` marks a lower "

@@ -190,6 +190,7 @@ class Report:
     varying: list[str] = field(default_factory=list)  # settings that differ beyond row and seed
     skipped: list[str] = field(default_factory=list)  # "DIR: reason" for run directories left out
     robustness: Any = None  # robustness.Robustness, set by build_report: the rows under perception noise, if any
+    baseline: str = ""  # the label of the row every Δ and MDD is against ("" when there is none)
 
 
 def row_stats(cond: Condition, runs: list[Run], base: list[Run] | None, splits: list[str], keys: dict,
