@@ -34,16 +34,26 @@ def _version(package: str) -> str:
         return ""
 
 
-def record() -> dict[str, str]:
+def record(output: str | Path | None = None) -> dict[str, str]:
     """Command line, commit, uncommitted changes to tracked files (`git status --porcelain`, one file a
-    line; '' = clean), Python and library versions."""
+    line; '' = clean), Python and library versions. Changes inside `output` (the directory being written,
+    e.g. a committed report being rebuilt) are left out: they are the result, not the code."""
     return {"argv": " ".join(sys.argv), "git_commit": git("rev-parse", "HEAD"),
-            "git_dirty": git("status", "--porcelain", "--untracked-files=no"), "python": sys.version.split()[0],
+            "git_dirty": _dirty_outside(output), "python": sys.version.split()[0],
             **{p: _version(p) for p in VERSIONED}}
+
+
+def _dirty_outside(output: str | Path | None) -> str:
+    lines = git("status", "--porcelain", "--untracked-files=no").splitlines()
+    top = git("rev-parse", "--show-toplevel")
+    if output is not None and top:
+        out = Path(output).resolve()
+        lines = [ln for ln in lines if not (Path(top) / ln[3:].split(" -> ")[-1]).resolve().is_relative_to(out)]
+    return "\n".join(lines)
 
 
 def write_record(directory: str | Path, name: str = "provenance.json") -> Path:
     """The record as DIR/NAME (JSON), for an output directory that has no config file of its own."""
     path = Path(directory) / name
-    atomic_write_text(path, json.dumps(record(), indent=1) + "\n")
+    atomic_write_text(path, json.dumps(record(directory), indent=1) + "\n")
     return path
