@@ -6,7 +6,8 @@ from alfredmat.util import provenance
 
 
 def test_dirty_files_inside_the_output_directory_are_left_out(tmp_path, monkeypatch) -> None:
-    status = " M docs/results/table3/report.md\n M alfredmat/report/build.py\nR  a/old.md -> docs/results/table3/x.md"
+    # as git() returns it: stripped, so the first line has lost its leading space
+    status = "M docs/results/table3/report.md\n M alfredmat/report/build.py\nR  a/old.md -> docs/results/table3/x.md"
     answers = {("status", "--porcelain", "--untracked-files=no"): status, ("rev-parse", "--show-toplevel"): str(tmp_path),
                ("rev-parse", "HEAD"): "abc"}
     monkeypatch.setattr(provenance, "git", lambda *args: answers[args])

@@ -48,7 +48,9 @@ def _dirty_outside(output: str | Path | None) -> str:
     top = git("rev-parse", "--show-toplevel")
     if output is not None and top:
         out = Path(output).resolve()
-        lines = [ln for ln in lines if not (Path(top) / ln[3:].split(" -> ")[-1]).resolve().is_relative_to(out)]
+        # "XY path" or "R  old -> new"; git() strips the first line's leading space, so split, not slice
+        lines = [ln for ln in lines
+                 if not (Path(top) / ln.split(maxsplit=1)[-1].split(" -> ")[-1]).resolve().is_relative_to(out)]
     return "\n".join(lines)
 
 
