@@ -22,7 +22,7 @@ def _save_figure(fig, path: Path) -> None:
 
 def plot_alpha(rep: Report, path: Path) -> bool:
     """Fig. 4 analog: SR (and GC beside it) against α for MAT on δ={l,g,s}, one line per split and
-    step rule, std error bars, the HLSM baseline dashed; False if there is no α sweep."""
+    step rule, 95%-interval error bars, the HLSM baseline dashed; False if there is no α sweep."""
     sweep = [r for r in rep.rows if r.condition.perturb == "l,g,s" and r.condition.optimizer == "mat"]
     steps = sorted({r.condition.step for r in sweep})
     if len({r.condition.alpha for r in sweep}) < 2:
@@ -37,24 +37,29 @@ def plot_alpha(rep: Report, path: Path) -> bool:
     palette = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for ax, metric in zip(axes, ("SR", "GC")):
         colours = iter(palette)
-        for split, marker in (("valid_unseen", "o"), ("valid_seen", "s")):
+        for split, marker, shift in (("valid_unseen", "o", -0.08), ("valid_seen", "s", 0.08)):  # bars side by side
             if split not in rep.episodes:
                 continue
             for step in steps:
                 rows = sorted((r for r in sweep if r.condition.step == step), key=lambda r: r.condition.alpha)
                 colour = next(colours)
                 label = SPLIT_NAMES[split] + (f" ({step} step)" if len(steps) > 1 else "")
-                ax.errorbar([r.condition.alpha for r in rows], [100 * r.cells[split][metric].mean for r in rows],
-                            yerr=[100 * r.cells[split][metric].std for r in rows], marker=marker, capsize=3,
-                            color=colour, label=label)
+                cells = [r.cells[split][metric] for r in rows]
+                # the 95% interval (seeds and episodes resampled): it has a width with one seed too
+                ax.errorbar([r.condition.alpha + shift for r in rows], [100 * c.mean for c in cells],
+                            yerr=[[100 * (c.mean - c.lo) for c in cells], [100 * (c.hi - c.mean) for c in cells]],
+                            marker=marker, capsize=3, color=colour, label=label)
             if base is not None:
                 ax.axhline(100 * base.cells[split][metric].mean, ls="--", lw=1, color=colour,
                            label=f"HLSM, {SPLIT_NAMES[split]}")
         ax.set_xlabel("α (adversarial steps)")
         ax.set_ylabel(f"{metric} (%)")
-        ax.set_xticks(sorted({r.condition.alpha for r in sweep}))
+        alphas = sorted({r.condition.alpha for r in sweep})
+        seeds = {a: max(len(r.runs) for r in sweep if r.condition.alpha == a) for a in alphas}
+        ax.set_xticks(alphas, [f"{a}\n({seeds[a]} seed{'s' * (seeds[a] > 1)})" for a in alphas]
+                      if len(set(seeds.values())) > 1 else [str(a) for a in alphas])
         ax.grid(alpha=0.3)
-        ax.set_title(f"{metric} against α (mean ± std over seeds)", fontsize=10)
+        ax.set_title(f"{metric} against α (mean over seeds, 95% interval)", fontsize=10)
     axes[0].legend(fontsize=7)
     _save_figure(fig, path)
     return True
