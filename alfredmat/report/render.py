@@ -167,8 +167,8 @@ def render_csv(rep: Report) -> str:
                 d = r.delta.get(s, {}).get(m)
                 delta = [f"{x:.6f}" for x in d] if d else ["", "", "", ""]
                 det = r.detectable.get(s, {}).get(m)
-                mdd = "" if not det or det.se == 0.0 else f"{det.mdd:.6f}"  # as the markdown's n/a
-                delta += [f"{det.se:.6f}", mdd, str(det.seeds_measured).lower()] if det else ["", "", ""]
+                delta += ([f"{det.se:.6f}", f"{det.mdd:.6f}" if det.sized else "", str(det.seeds_measured).lower()]
+                          if det else ["", "", ""])
                 w.writerow([c.label, c.perturb, c.optimizer, c.alpha, c.step, cell.n_seeds, s, m, f"{cell.mean:.6f}",
                             f"{cell.std:.6f}", f"{cell.lo:.6f}", f"{cell.hi:.6f}", *delta])
     return buf.getvalue()

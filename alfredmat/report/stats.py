@@ -109,10 +109,15 @@ class Detectable:
     mdd: float  # (z_{1-LEVEL/2} + z_{POWER}) × se
     seeds_measured: bool  # False with one seed per side: the seed-to-seed part is unmeasured, mdd a lower bound
 
+    @property
+    def sized(self) -> bool:
+        """False when nothing varied (e.g. both sides at SR 0 on every episode): no difference can be
+        sized, and an MDD of zero would claim a perfect design."""
+        return self.se != 0.0
+
     def text(self) -> str:
-        """`x.x` in points, `≥` when the seed variance could not be measured, `n/a` when nothing varied
-        (e.g. both sides at SR 0 on every episode): a zero there would claim a perfect design."""
-        if self.se == 0.0:
+        """`x.x` in points, `≥` when the seed variance could not be measured, `n/a` when not `sized`."""
+        if not self.sized:
             return "n/a"
         return ("" if self.seeds_measured else "≥ ") + f"{100 * self.mdd:.1f}"
 

@@ -45,8 +45,8 @@ def record(output: str | Path | None = None) -> dict[str, str]:
 
 def _dirty_outside(output: str | Path | None) -> str:
     lines = git("status", "--porcelain", "--untracked-files=no").splitlines()
-    top = git("rev-parse", "--show-toplevel")
-    if output is not None and top:
+    top = git("rev-parse", "--show-toplevel") if output is not None else ""
+    if top:
         out = Path(output).resolve()
         # "XY path" or "R  old -> new"; git() strips the first line's leading space, so split, not slice
         lines = [ln for ln in lines
