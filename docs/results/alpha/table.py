@@ -3,17 +3,16 @@
 SR per α on both folds with its Δ to HLSM (report.csv) and to α = 7 (vs-a7/report.csv), each with its 95%
 interval, p and MDD, and the MAT diagnostics averaged over the seeds' slim copies (diagnostics.json).
 
-    python docs/results/alpha/table.py [REPORT_DIR]     # from the repository root; default docs/results/alpha
+    python docs/results/alpha/table.py
 """
 
 import csv
 import json
 import statistics
-import sys
 from pathlib import Path
 
-HERE = Path(sys.argv[1]) if len(sys.argv) > 1 else Path(__file__).parent
-CELLS = Path("docs/results/cells")
+HERE = Path(__file__).resolve().parent
+CELLS = HERE.parent / "cells"
 
 
 def rows(path: Path) -> dict[tuple[str, str, str], dict]:
