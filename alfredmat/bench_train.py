@@ -25,6 +25,7 @@ from alfredmat.alfred.vocab import NUM_CLASSES
 from alfredmat.model import Batch, Collator, EpisodeSample, ModelConfig, SubgoalModel
 from alfredmat.model.features import NUM_BEV_CHANNELS, NUM_CELLS, NUM_TYPES
 from alfredmat.train import OptimConfig, make_optimizer
+from alfredmat.util.memory import keep_freed_memory
 
 
 @dataclass(frozen=True)
@@ -159,6 +160,7 @@ def _load() -> float | None:
 
 def run(cfg: BenchTrainConfig) -> dict:
     """Measure the three variants; returns the figures (ms) and their ratios."""
+    keep_freed_memory()  # as `alfredmat train` runs
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)

@@ -164,3 +164,100 @@ def test_in_view_equals_the_projection_formula() -> None:
         assert np.array_equal(cam.in_view(pts), ref)
         seen += int(ref.sum())
     assert seen > 1000
+
+
+# --- the LingUNet's CPU-friendly form (issue 25) -------------------------------------------------------------
+def _reference_decode(net, feats: list[torch.Tensor], phi_l: torch.Tensor) -> torch.Tensor:
+    """The up path written with the modules' own forward calls: einsum kernels, biased transposed
+    convolutions summed per part, nn.InstanceNorm2d and the 1 × 1 nn.Conv2d (the form before issue 25)."""
+    import torch.nn.functional as F
+
+    skips = []
+    for kern, f in zip(net.kernels, feats):
+        kernel = kern.proj(F.normalize(phi_l, dim=-1)).view(-1, kern.c_out, kern.c_in)
+        skips.append(torch.einsum("nchw,ndc->ndhw", f, kernel))
+    y = net.norm3(F.leaky_relu(net.up3(skips[2])))
+    y = net.norm2(F.leaky_relu(net.up2(y) + net.up2_skip(skips[1])))
+    y = F.leaky_relu(net.up1(y) + net.up1_skip(skips[0]))
+    return net.out(y).flatten(1)
+
+
+def _reference_features(net, bev: torch.Tensor) -> list[torch.Tensor]:
+    """The down path with the modules' own calls (no dropout: eval mode)."""
+    import torch.nn.functional as F
+
+    x, feats = bev, []
+    for block in net.down:
+        x = block.norm(F.leaky_relu(block.conv2(F.leaky_relu(block.conv1(x)))))
+        feats.append(x)
+    return feats
+
+
+def test_lingunet_equals_the_module_by_module_computation() -> None:
+    """Features, mask logits and their gradients equal the plain modules' computation (to fp32 rounding)."""
+    from alfredmat.model import ModelConfig
+    from alfredmat.model.heads import LingUNet
+
+    torch.manual_seed(0)
+    net = LingUNet(ModelConfig()).eval()
+    for p in net.parameters():  # non-zero biases everywhere, so a dropped or doubled bias shows
+        torch.nn.init.normal_(p, std=0.2)
+    bev = (torch.rand(5, ModelConfig().bev_channels, 61, 61) < 0.1).float()
+    phi = torch.randn(5, 128, requires_grad=True)
+    feats = net.features(bev)
+    ref_feats = _reference_features(net, bev)
+    for f, r in zip(feats, ref_feats):
+        torch.testing.assert_close(f, r, rtol=1e-5, atol=1e-5)
+    fast, ref = net.decode(feats, phi), _reference_decode(net, ref_feats, phi)
+    torch.testing.assert_close(fast, ref, rtol=1e-4, atol=1e-4)
+    weights = torch.randn_like(ref)
+    grads = [torch.autograd.grad((out * weights).sum(), [phi, net.up1.bias, net.up1_skip.weight, net.out.weight])
+             for out in (fast, ref)]
+    for g_fast, g_ref in zip(*grads):
+        torch.testing.assert_close(g_fast, g_ref, rtol=1e-4, atol=1e-4)
+
+
+def test_half_dropout_keeps_each_element_independently_with_probability_one_half() -> None:
+    """The kept fraction, the values, the independence of neighbouring bits, the layout and the seeding."""
+    from alfredmat.model.heads import half_dropout
+
+    torch.manual_seed(3)
+    x = torch.rand(8, 23, 61, 61).add_(0.5).contiguous(memory_format=torch.channels_last)
+    torch.manual_seed(4)
+    y = half_dropout(x)
+    kept = y != 0
+    assert y.is_contiguous(memory_format=torch.channels_last)
+    torch.testing.assert_close(y[kept], 2 * x[kept])
+    n = kept.numel()
+    assert abs(kept.float().mean().item() - 0.5) < 4 * 0.5 / n ** 0.5  # 4 standard errors
+    flat = kept.permute(0, 2, 3, 1).reshape(-1).float()  # memory order: neighbours share a random byte
+    for lag in (1, 7, 8, 9):
+        agree = (flat[lag:] == flat[:-lag]).float().mean().item()
+        assert abs(agree - 0.5) < 4 * 0.5 / n ** 0.5, (lag, agree)
+    torch.manual_seed(4)
+    torch.testing.assert_close(half_dropout(x), y)
+
+
+def test_keep_freed_memory_keeps_a_freed_large_block_in_the_heap() -> None:
+    """glibc's own counters (mallinfo2), in a fresh process: a freed 16 MB block stays in the heap."""
+    import subprocess
+    import sys
+
+    probe = """
+import ctypes, sys
+from alfredmat.util.memory import keep_freed_memory
+class Info(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_size_t) for n in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks",
+                                             "fsmblks", "uordblks", "fordblks", "keepcost")]
+libc = ctypes.CDLL("libc.so.6")
+libc.mallinfo2.restype = Info
+if sys.argv[1] == "on":
+    assert keep_freed_memory()
+libc.malloc.restype = ctypes.c_void_p
+block = libc.malloc(16 * 1024 * 1024)
+libc.free(ctypes.c_void_p(block))
+print(libc.mallinfo2().fordblks)
+"""
+    free_bytes = {mode: int(subprocess.run([sys.executable, "-c", probe, mode], capture_output=True, text=True,
+                                            check=True).stdout) for mode in ("off", "on")}
+    assert free_bytes["on"] >= 16 * 1024 * 1024 > free_bytes["off"], free_bytes

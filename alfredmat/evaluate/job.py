@@ -41,6 +41,7 @@ from alfredmat.sim.state import World
 from alfredmat.util.io import atomic_write_text
 from alfredmat.util.lock import run_lock
 from alfredmat.util.log import get_logger
+from alfredmat.util.memory import keep_freed_memory
 
 log = get_logger(__name__)
 
@@ -139,6 +140,7 @@ def run(cfg: EvalConfig, progress: Callable[[int, int], Any] | None = None, work
     """Evaluate the split (resuming), write results.json, return it; one evaluation per --out at a time.
     `workers` > 1 shares the episodes out over that many processes (evaluate/parallel.py: the same records,
     in the same order)."""
+    keep_freed_memory()
     with run_lock(Path(cfg.out), "an evaluation"):
         return _run(cfg, progress, workers)
 

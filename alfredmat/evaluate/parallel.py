@@ -19,6 +19,8 @@ import os
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, TypeVar
 
+from alfredmat.util.memory import keep_freed_memory
+
 T = TypeVar("T")
 Evaluate = Callable[[Any], dict[str, Any]]
 
@@ -43,6 +45,7 @@ def _init(evaluate: Evaluate, threads: int) -> None:
     import torch
 
     torch.set_num_threads(threads)
+    keep_freed_memory()
     _evaluate = evaluate
 
 

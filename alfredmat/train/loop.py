@@ -37,6 +37,7 @@ from alfredmat.train.dist import (
     teardown_distributed,
 )
 from alfredmat.train.rundir import MetricsLog, check_run_dir, save_tiny_lm, write_record
+from alfredmat.util.memory import keep_freed_memory
 from alfredmat.util.progress import Bar, progress_bar
 
 
@@ -155,6 +156,7 @@ def _run_epoch(state: TrainState, ds: EpisodeDataset, cfg: TrainConfig, d: Dist,
 
 def run(cfg: TrainConfig, resume: bool = False) -> dict:
     """Train per `cfg` (continuing the run's last checkpoint when `resume`); returns a summary."""
+    keep_freed_memory()
     d = setup_distributed(cfg.device)
     if cfg.data.batch_size % d.world:
         raise ValueError(f"--batch-size {cfg.data.batch_size} must be a multiple of the {d.world} ranks")
