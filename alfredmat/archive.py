@@ -6,7 +6,9 @@ steps) and per-episode records; the report needs only each episode's outcome, th
 configs, MAT's diagnostics over the last tenth of training and, for evaluations under perception
 noise (eval-<profile>/), the same per profile with its measured noise totals. The archive keeps exactly those
 (episode entries cut to the fields the report reads, the diagnostics as computed from the full
-metrics.jsonl), about 0.1 MB per split, so a results page can be rebuilt from the repository.
+metrics.jsonl), about 0.1 MB per split, so a results page can be rebuilt from the repository, and the
+training curve as means over bins of CURVE_BIN steps (curve.json, a few kB), so that later runs can be
+compared with this one's curve, not only with its end point.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import shutil
 from pathlib import Path
 
 from alfredmat.util.io import atomic_write_text
+from alfredmat.util.jsonl import read_jsonl
 
 SPLITS = ("valid_seen", "valid_unseen")
 EPISODE_FIELDS = ("trial", "repeat_idx", "type", "completed_goal_conditions", "total_goal_conditions")
@@ -23,6 +26,24 @@ RESULT_KEYS = ("results", "per_subgoal_f1", "errors", "config", "teacher_forced"
 COPIED = ("config.toml", "cell.json", "run.json")
 EVAL_COPIED = ("f1.json", "config.toml", "run.json")
 DIAGNOSTICS_FILE = "diagnostics.json"
+CURVE_FILE = "curve.json"
+CURVE_BIN = 50  # steps per point of the archived curve
+CURVE_FIELDS = ("loss", "clean", "type", "arg", "mask", "type_acc", "arg_acc", "kl", "adv_gain", "seconds")
+
+
+def training_curve(metrics: list[dict], bin_steps: int = CURVE_BIN) -> dict:
+    """Means of CURVE_FIELDS over consecutive bins of `bin_steps` steps of metrics.jsonl (the last bin may be
+    shorter); `step` is each bin's last step."""
+    points = []
+    for start in range(0, len(metrics), bin_steps):
+        rows = metrics[start: start + bin_steps]
+        point = {"step": rows[-1]["step"], "steps": len(rows)}
+        for name in CURVE_FIELDS:
+            values = [r[name] for r in rows if isinstance(r.get(name), (int, float))]
+            if values:
+                point[name] = sum(values) / len(values)
+        points.append(point)
+    return {"source": f"metrics.jsonl, means over bins of {bin_steps} steps", "bin_steps": bin_steps, "points": points}
 
 
 def slim_results(data: dict) -> dict:
@@ -54,6 +75,9 @@ def archive_run(run_dir: Path, dest: Path, diagnostics: dict[str, float]) -> Pat
                 if (src / name).is_file():
                     shutil.copyfile(src / name, dst / name)
             _archive_subgoals(src, dst)
+    if (run_dir / "metrics.jsonl").is_file():
+        curve = training_curve(read_jsonl(run_dir / "metrics.jsonl"))
+        atomic_write_text(target / CURVE_FILE, json.dumps(curve, separators=(",", ":")) + "\n")
     if diagnostics:
         atomic_write_text(target / DIAGNOSTICS_FILE, json.dumps(
             {"source": "metrics.jsonl, mean over the last 10% of steps", **diagnostics}, indent=1) + "\n")

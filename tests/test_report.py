@@ -214,6 +214,9 @@ def test_archived_runs_report_the_same_and_are_slim(grid, tmp_path):
     archived = archive_runs(rep, tmp_path / "archive")
     assert sorted(a.name for a in archived) == sorted(d.name for d in grid)
     assert not any((a / "metrics.jsonl").exists() for a in archived)
+    curve = json.loads((archived[0] / "curve.json").read_text())  # the curve in 50-step means, not the 50 lines
+    assert [(p["step"], p["steps"]) for p in curve["points"]] == [(49, 50)]
+    assert curve["points"][0]["adv_gain"] == pytest.approx(sum(0.1 * k for k in range(50)) / 50)
     assert rep.robustness is not None and all((a / "eval-low" / "valid_seen" / "results.json").is_file() for a in archived)
     files1 = write_report(rep, tmp_path / "r1")
     files2 = write_report(build_report(archived), tmp_path / "r2")
