@@ -82,6 +82,7 @@ app.add_typer(bench_app, name="bench")
 AdvOptimizer = Literal["mat", "villa", "reference", "rdrop"]  # alfredmat.adversarial.OPTIMIZERS
 AdvImpl = Literal["auto", "fused", "naive"]  # alfredmat.adversarial.IMPLS
 AdvStep = Literal["literal", "scaled"]  # alfredmat.adversarial.STEPS
+LMReadout = Literal["cls", "mean"]  # alfredmat.model.config.LM_READOUTS
 TrainDevice = Literal["auto", "cpu", "cuda"]  # TrainConfig.device
 Device = Literal["cpu", "cuda"]  # eval, viz
 Policy = Literal["model", "expert"]  # alfredmat.evaluate.job.POLICIES
@@ -307,6 +308,7 @@ TRAIN_FLAGS: dict[str, tuple[str, str]] = {
     "lm_decay_steps": ("optim.lm_decay_steps", "50000"), "seed": ("seed", "0"), "max_steps": ("max_steps", "0"),
     "checkpoint_every": ("checkpoint_every", "0"), "limit_episodes": ("data.limit_episodes", "0"),
     "workers": ("data.workers", "0"), "device": ("device", "auto"), "progress": ("progress", "--progress"),
+    "lm_readout": ("model.lm_readout", "cls"),
 }
 
 
@@ -339,6 +341,8 @@ def train(
                                         "extra alfredmat\\[minilm]), or a local PATH."),
     lm_frozen: bool | None = train_option("lm_frozen", "Freeze the LM and cache instruction embeddings (default "
                                                        "{default}).", "--lm-frozen/--lm-trainable"),
+    lm_readout: LMReadout | None = train_option("lm_readout", "The instruction vector: cls (the first token's) | mean "
+                                                              "(over its tokens) (default {default})."),
     perturb: str | None = train_option("perturb", "Perturbed embeddings: any of l,g,s, or none = HLSM (default "
                                                   "{default}).", callback=_perturb_option),
     alpha: int | None = train_option("alpha", "Adversarial steps per update (default {default}).", min=1),

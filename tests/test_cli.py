@@ -93,6 +93,7 @@ def test_every_preprocess_and_eval_flag_sets_its_config_field(command, table, ow
 def test_choices_are_the_jobs_own() -> None:
     from alfredmat.adversarial import IMPLS, OPTIMIZERS, STEPS
     from alfredmat.evaluate.config import POLICIES
+    from alfredmat.model.config import LM_READOUTS
     from alfredmat.sim.expert import EXPERT_NAV
 
     def values(alias) -> set[str]:
@@ -101,6 +102,7 @@ def test_choices_are_the_jobs_own() -> None:
     assert values(cli.AdvOptimizer) == set(OPTIMIZERS) and values(cli.AdvImpl) == set(IMPLS)
     assert values(cli.AdvStep) == set(STEPS) and values(cli.Policy) == set(POLICIES)
     assert values(cli.ExpertNav) == set(EXPERT_NAV) and values(cli.TrainDevice) == {"auto", "cpu", "cuda"}
+    assert values(cli.LMReadout) == set(LM_READOUTS)
     out = CliRunner().invoke(app, ["train", "--help"], env={"COLUMNS": "250"}).output
     assert "mat|villa|reference|rdrop" in out and "literal|scaled" in out and "auto|cpu|cuda" in out
 

@@ -131,6 +131,29 @@ def test_language_mask_is_passed(tiny) -> None:
     torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
 
 
+def test_mean_readout_averages_the_instruction_tokens_only(tiny) -> None:
+    """--lm-readout mean: φ_l = proj(mean of the last layer over the real tokens), computed here from the
+    LM's own output by hand; padding changes neither readout, and the two readouts differ."""
+    from alfredmat.model.language import LanguageEncoder
+
+    model, tok, _ = tiny
+    text = "put the apple on the table"
+    short = tok([text], return_tensors="pt")
+    padded = tok([text], padding="max_length", max_length=30, return_tensors="pt")
+    mean_enc = LanguageEncoder(model.language.lm, 16, readout="mean").eval()
+    cls_enc = LanguageEncoder(model.language.lm, 16, readout="cls").eval()
+    cls_enc.proj.load_state_dict(mean_enc.proj.state_dict())
+    with torch.no_grad():
+        states = model.language.lm(**short).last_hidden_state[0]  # (L, H): every token is real
+        by_hand = mean_enc.proj(states.sum(0) / states.shape[0])
+        short_mean = mean_enc(short["input_ids"], short["attention_mask"], [text])[0]
+        padded_mean = mean_enc(padded["input_ids"], padded["attention_mask"], [text])[0]
+        cls = cls_enc(short["input_ids"], short["attention_mask"], [text])[0]
+    torch.testing.assert_close(short_mean, by_hand, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(padded_mean, by_hand, rtol=1e-4, atol=1e-5)
+    assert not torch.allclose(cls, by_hand, atol=1e-3)
+
+
 def test_frozen_lm_caches_each_instruction_once(synthetic_shards) -> None:
     split = load_split(synthetic_shards)
     lm, tok = build_tiny_lm([e.text for e in split.episodes], small_lm_config())

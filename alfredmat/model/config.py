@@ -7,6 +7,8 @@ from dataclasses import asdict, dataclass
 from alfredmat.alfred.vocab import NUM_CLASSES
 from alfredmat.model.features import NUM_BEV_CHANNELS, NUM_TYPES
 
+LM_READOUTS = ("cls", "mean")
+
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -24,7 +26,10 @@ class ModelConfig:
             adversarial passes of the fused implementation share the masks).
         bev_channels: mask-head input channels (affordances, past masks, proposal).
         max_text_len: instruction length in tokens after truncation.
-        lm_frozen: keep the language model fixed and cache its CLS outputs.
+        lm_frozen: keep the language model fixed and cache its instruction vectors.
+        lm_readout: which vector of the LM's last layer is the instruction: cls (HLSM: the first token's)
+            or mean (the mean over the instruction's tokens, padding excluded: all-MiniLM-L6-v2 was
+            trained to be read this way).
     """
 
     hidden: int = 128
@@ -41,6 +46,7 @@ class ModelConfig:
     bev_channels: int = NUM_BEV_CHANNELS
     max_text_len: int = 50
     lm_frozen: bool = False
+    lm_readout: str = "cls"
 
     def __post_init__(self) -> None:
         for name in ("hidden", "history_layers", "history_heads", "unet_channels", "unet_up_channels",
@@ -52,6 +58,8 @@ class ModelConfig:
         for name in ("dropout", "unet_dropout"):
             if not 0.0 <= getattr(self, name) < 1.0:
                 raise ValueError(f"ModelConfig.{name} must be in [0, 1), got {getattr(self, name)}")
+        if self.lm_readout not in LM_READOUTS:
+            raise ValueError(f"ModelConfig.lm_readout must be one of {LM_READOUTS}, got {self.lm_readout!r}")
 
     def to_dict(self) -> dict:
         """Plain dict (for checkpoints and config.toml)."""

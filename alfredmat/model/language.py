@@ -154,23 +154,29 @@ def lm_from_config_dict(data: dict) -> nn.Module:
 
 
 class LanguageEncoder(nn.Module):
-    """CLS of the last LM layer → Linear → φ_l, with the attention mask passed (padding not attended)."""
+    """The instruction vector of the last LM layer (CLS, or the mean over its tokens) → Linear → φ_l, with
+    the attention mask passed (padding not attended, and not averaged)."""
 
-    def __init__(self, lm: nn.Module, hidden: int, frozen: bool = False) -> None:
+    def __init__(self, lm: nn.Module, hidden: int, frozen: bool = False, readout: str = "cls") -> None:
         super().__init__()
         self.lm = lm
         self.proj = nn.Linear(lm.config.hidden_size, hidden)
         self.frozen = frozen
+        self.readout = readout
         self._cache: dict[str, torch.Tensor] = {}
         if frozen:
             lm.requires_grad_(False)
 
     def _cls(self, input_ids: torch.Tensor, attention_mask: torch.Tensor) -> torch.Tensor:
-        out = self.lm(input_ids=input_ids, attention_mask=attention_mask)
-        return out.last_hidden_state[:, 0]  # (E, H)
+        """(E, H) instruction vectors: the first token's, or the mask-weighted mean of all tokens'."""
+        states = self.lm(input_ids=input_ids, attention_mask=attention_mask).last_hidden_state  # (E, L, H)
+        if self.readout == "cls":
+            return states[:, 0]
+        weights = attention_mask.to(states.dtype).unsqueeze(-1)  # (E, L, 1)
+        return (states * weights).sum(1) / weights.sum(1).clamp_min(1.0)
 
     def _cached_cls(self, input_ids: torch.Tensor, attention_mask: torch.Tensor, texts: list[str]) -> torch.Tensor:
-        """Frozen LM: each instruction's CLS vector is computed once and kept (eval mode, no dropout)."""
+        """Frozen LM: each instruction's vector is computed once and kept (eval mode, no dropout)."""
         missing = [i for i, t in enumerate(texts) if t not in self._cache]
         if missing:
             was_training = self.lm.training

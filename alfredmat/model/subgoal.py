@@ -85,7 +85,7 @@ class SubgoalModel(nn.Module):
     def __init__(self, cfg: ModelConfig, lm: nn.Module) -> None:
         super().__init__()
         self.cfg = cfg
-        self.language = LanguageEncoder(lm, cfg.hidden, frozen=cfg.lm_frozen)
+        self.language = LanguageEncoder(lm, cfg.hidden, frozen=cfg.lm_frozen, readout=cfg.lm_readout)
         self.history = HistoryEncoder(cfg)
         self.state = StateEncoder(cfg)
         self.action = ActionPredictor(cfg)
