@@ -842,6 +842,30 @@ def _grid_submitit(cfg, cluster_opts: dict, slurm_option: list[str], wait: bool)
         raise typer.Exit(FAILED)
 
 
+@app.command(epilog="Example: alfredmat curve --run runs/regime/hlsm-s0 --alfred-root ~/alfred --workers 2")
+def curve(
+    run: str = typer.Option(..., help="Training run directory; every checkpoint in RUN/checkpoints/ is evaluated."),
+    alfred_root: str = typer.Option(..., help="ALFRED checkout the evaluations score against."),
+    fit_episodes: int = typer.Option(2000, min=0, help="Training annotations scored teacher-forced (the fit)."),
+    every: int = typer.Option(1, min=1, help="Every K-th episode of each validation fold (1 = whole folds)."),
+    workers: int = typer.Option(1, min=1, help="Evaluation worker processes."),
+    device: Device = typer.Option("cpu", help="Where the model runs."),
+) -> None:
+    """A learning curve: each checkpoint on both validation folds and on the training subset; resumes.
+    Writes RUN/curve/curve.csv and curve.png (docs/evaluation.md, "Learning curves")."""
+    from alfredmat.evaluate.curve import CurveConfig
+    from alfredmat.evaluate.curve import run as run_curve
+
+    try:
+        rows = run_curve(CurveConfig(run, alfred_root, fit_episodes, every, workers, device), progress=log.info)
+    except (ValueError, FileNotFoundError) as e:
+        fail(str(e))
+    for r in rows:
+        typer.echo(f"step {r['step']} (epoch {r['epoch']}): SR seen {100 * r['valid_seen_sr']:.1f} unseen "
+                   f"{100 * r['valid_unseen_sr']:.1f}" + (f", fit type acc {r['fit_type_acc']:.3f}" if "fit_type_acc" in r else ""))
+    typer.echo(f"-> {run}/curve/curve.csv")
+
+
 @app.command(epilog="Example: alfredmat demo --out demo")
 def demo(
     out: str = typer.Option("demo", help="Directory for the generated data, runs and report."),

@@ -1,0 +1,178 @@
+"""Learning curves: every checkpoint of a training run evaluated as the final one would be.
+
+`alfredmat curve --run RUN` evaluates each checkpoint in RUN/checkpoints/ on whole valid_seen and
+valid_unseen (closed-loop SR and GC, and the teacher-forced accuracies the evaluation computes beside them)
+and teacher-forced on a fixed subset of the training split (the first `fit_episodes` annotations of the
+shards: how well the model fits what it was trained on). Each checkpoint's evaluations go to
+RUN/curve/step_NNNNNNNN/<split>/ and resume like any `alfredmat eval`; curve.csv and curve.png are
+rewritten from them at the end, so a killed curve continues where it stopped and a checkpoint added by a
+resumed training run is picked up by the next call.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from alfredmat.evaluate.config import EvalConfig
+from alfredmat.util.errors import read_toml
+from alfredmat.util.io import atomic_write_text
+
+CURVE_DIR = "curve"
+SPLITS = ("valid_seen", "valid_unseen")
+FIT_FILE = "fit.json"
+COLUMNS = ("step", "epoch", *(f"{s}_{m}" for s in SPLITS for m in ("sr", "gc", "type_acc", "arg_acc")),
+           "fit_type_acc", "fit_arg_acc", "fit_episodes")
+
+
+@dataclass(frozen=True)
+class CurveConfig:
+    """What `alfredmat curve` evaluates.
+
+    Attributes:
+        run: the training run directory.
+        alfred_root: the ALFRED checkout the evaluations score against.
+        fit_episodes: annotations of the training split scored teacher-forced (the first N of its shards).
+        every: evaluate every K-th episode of each validation fold (1 = whole folds).
+        workers: evaluation worker processes.
+        device: where the model runs.
+        train_shards: the training split's shards (default: the run's own, from its config.toml).
+    """
+
+    run: str
+    alfred_root: str
+    fit_episodes: int = 2000
+    every: int = 1
+    workers: int = 1
+    device: str = "cpu"
+    train_shards: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.fit_episodes < 0 or self.every < 1 or self.workers < 1:
+            raise ValueError(f"CurveConfig: fit_episodes must be >= 0, every and workers >= 1, got {self}")
+
+
+def checkpoint_steps(run: Path) -> list[tuple[int, Path]]:
+    """(step, step directory) of every checkpoint of the run, in step order."""
+    found = []
+    for d in sorted((run / "checkpoints").glob("step_*")):
+        if (d / "checkpoint.pt").is_file() and d.name[5:].isdigit():
+            found.append((int(d.name[5:]), d))
+    return found
+
+
+def steps_per_epoch(run: Path, train_shards: Path) -> int:
+    """Optimiser steps in one epoch of the run (one rank): ⌈annotations / batch size⌉."""
+    cfg = read_toml(run / "config.toml")
+    manifest = json.loads((train_shards / "manifest.json").read_text())
+    episodes = manifest["counts"]["annotations"]
+    limit = cfg.get("data", {}).get("limit_episodes", 0)
+    if limit:
+        episodes = min(episodes, limit)
+    return math.ceil(episodes / cfg.get("data", {}).get("batch_size", 1))
+
+
+def _split_row(results_file: Path, split: str) -> dict[str, float]:
+    data = json.loads(results_file.read_text())
+    overall, tf = data["results"]["all"], data.get("teacher_forced") or {}
+    return {f"{split}_sr": overall["success"]["success_rate"],
+            f"{split}_gc": overall["goal_condition_success"]["goal_condition_success_rate"],
+            f"{split}_type_acc": tf.get("type_accuracy", float("nan")),
+            f"{split}_arg_acc": tf.get("argument_accuracy", float("nan"))}
+
+
+def _fit(cfg: CurveConfig, checkpoint: Path, shards: Path, out: Path) -> dict[str, Any]:
+    """Teacher-forced figures on the first fit_episodes training annotations (cached in fit.json)."""
+    if (out / FIT_FILE).is_file():
+        return json.loads((out / FIT_FILE).read_text())
+    from alfredmat.evaluate.teacher_forced import teacher_forced
+    from alfredmat.train.checkpoint import load_predictor
+
+    tf = teacher_forced(load_predictor(str(checkpoint), cfg.device), str(shards),
+                        limit_episodes=cfg.fit_episodes, show_progress=False)
+    fit = {"shards": str(shards), "type_accuracy": tf.type_accuracy, "argument_accuracy": tf.argument_accuracy,
+           "episodes": tf.episodes}
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / FIT_FILE, json.dumps(fit, indent=1) + "\n")
+    return fit
+
+
+def run(cfg: CurveConfig, progress: Callable[[str], Any] | None = None) -> list[dict[str, float]]:
+    """Evaluate every checkpoint not yet evaluated; returns the curve's rows and writes curve.csv/png."""
+    from alfredmat.evaluate import job
+
+    run_dir = Path(cfg.run)
+    checkpoints = checkpoint_steps(run_dir)
+    if not checkpoints:
+        raise FileNotFoundError(f"{run_dir}: no checkpoints in {run_dir / 'checkpoints'}")
+    shards = Path(cfg.train_shards or read_toml(run_dir / "config.toml")["data"]["shards"])
+    per_epoch = steps_per_epoch(run_dir, shards)
+    rows = []
+    for step, ckpt in checkpoints:
+        out = run_dir / CURVE_DIR / ckpt.name
+        row: dict[str, float] = {"step": step, "epoch": round(step / per_epoch, 3)}
+        for split in SPLITS:
+            if progress:
+                progress(f"step {step}: {split}")
+            results_file = out / split / "results.json"
+            if not results_file.is_file():
+                job.run(EvalConfig(cfg.alfred_root, split, str(out / split), "model", run=str(run_dir),
+                                   checkpoint=str(ckpt), every=cfg.every, device=cfg.device), workers=cfg.workers)
+            row.update(_split_row(results_file, split))
+        if cfg.fit_episodes:
+            if progress:
+                progress(f"step {step}: fit on {cfg.fit_episodes} train annotations")
+            fit = _fit(cfg, ckpt, shards, out)
+            row.update({"fit_type_acc": fit["type_accuracy"], "fit_arg_acc": fit["argument_accuracy"],
+                        "fit_episodes": fit["episodes"]})
+        rows.append(row)
+    write_curve(rows, run_dir / CURVE_DIR)
+    return rows
+
+
+def write_curve(rows: list[dict[str, float]], out: Path) -> None:
+    """curve.csv (COLUMNS, one row per checkpoint) and curve.png (SR and teacher-forced type accuracy)."""
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / "curve.csv.tmp"
+    with tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(COLUMNS), extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    tmp.replace(out / "curve.csv")
+    plot_curves({"": rows}, out / "curve.png")
+
+
+def plot_curves(curves: dict[str, list[dict[str, float]]], path: Path) -> None:
+    """SR (both folds) and teacher-forced subgoal-type accuracy (fit, both folds) against epochs, one line
+    style per fold and one colour per named curve."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_sr, ax_tf) = plt.subplots(1, 2, figsize=(10, 3.8), dpi=120)
+    palette = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for colour, (name, rows) in zip(palette, curves.items()):
+        epochs = [r["epoch"] for r in rows]
+        label = f"{name} " if name else ""
+        for split, style in (("valid_seen", "--"), ("valid_unseen", "-")):
+            ax_sr.plot(epochs, [100 * r[f"{split}_sr"] for r in rows], style, color=colour, marker="o", ms=3,
+                       label=f"{label}{split}")
+            ax_tf.plot(epochs, [r[f"{split}_type_acc"] for r in rows], style, color=colour, marker="o", ms=3,
+                       label=f"{label}{split}")
+        if all("fit_type_acc" in r for r in rows):
+            ax_tf.plot(epochs, [r["fit_type_acc"] for r in rows], ":", color=colour, marker="^", ms=3,
+                       label=f"{label}train (fit)")
+    ax_sr.set(xlabel="epoch", ylabel="SR (%)", title="closed-loop success")
+    ax_tf.set(xlabel="epoch", ylabel="subgoal-type accuracy", title="teacher-forced")
+    for ax in (ax_sr, ax_tf):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, metadata={"Software": None})
+    plt.close(fig)

@@ -1,0 +1,54 @@
+"""`alfredmat curve`: every checkpoint evaluated as `alfredmat eval` would, resumable, with the fit."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from alfredmat.evaluate.curve import CurveConfig, checkpoint_steps
+from alfredmat.evaluate.curve import run as run_curve
+
+
+@pytest.fixture(scope="module")
+def curve_run(tiny_alfred: tuple[Path, Path], tmp_path_factory) -> Path:
+    """A tiny-LM run of 6 steps with a checkpoint every 3 (two checkpoints)."""
+    from alfredmat.train import resolve_config
+    from alfredmat.train import run as train
+
+    out = tmp_path_factory.mktemp("curve-run") / "tiny"
+    cfg = resolve_config(str(out), {"data.shards": str(tiny_alfred[1] / "train"), "lm.name": "tiny",
+                                    "adversarial.perturb": "none", "max_steps": 6, "checkpoint_every": 3,
+                                    "data.batch_size": 2, "progress": False, "seed": 0})
+    train(cfg)
+    return out
+
+
+def test_curve_rows_are_the_checkpoints_own_evaluations(curve_run, tiny_alfred, tmp_path) -> None:
+    """Each row's SR and GC are those of `alfredmat eval` on that checkpoint (run separately here), its epoch
+    is step / ⌈annotations / batch⌉, the fit is scored on the training shards; a second call evaluates nothing."""
+    from alfredmat.evaluate.job import EvalConfig
+    from alfredmat.evaluate.job import run as evaluate
+
+    root, shards = tiny_alfred
+    assert [s for s, _ in checkpoint_steps(curve_run)] == [3, 6]
+    rows = run_curve(CurveConfig(str(curve_run), str(root), fit_episodes=4))
+    annotations = json.loads((shards / "train" / "manifest.json").read_text())["counts"]["annotations"]
+    per_epoch = -(-annotations // 2)
+    assert [(r["step"], r["epoch"]) for r in rows] == [(3, round(3 / per_epoch, 3)), (6, round(6 / per_epoch, 3))]
+    for row, (step, ckpt) in zip(rows, checkpoint_steps(curve_run)):
+        for split in ("valid_seen", "valid_unseen"):
+            alone = evaluate(EvalConfig(str(root), split, str(tmp_path / f"{step}-{split}"), "model",
+                                        run=str(curve_run), checkpoint=str(ckpt)))["results"]["all"]
+            assert row[f"{split}_sr"] == alone["success"]["success_rate"]
+            assert row[f"{split}_gc"] == alone["goal_condition_success"]["goal_condition_success_rate"]
+        assert row["fit_episodes"] == 4 and 0.0 <= row["fit_type_acc"] <= 1.0
+    with (curve_run / "curve" / "curve.csv").open() as f:
+        table = list(csv.DictReader(f))
+    assert [int(r["step"]) for r in table] == [3, 6] and (curve_run / "curve" / "curve.png").stat().st_size > 0
+    stamps = {p: p.stat().st_mtime_ns for p in (curve_run / "curve").rglob("results.json")}
+    assert len(stamps) == 4
+    run_curve(CurveConfig(str(curve_run), str(root), fit_episodes=4))
+    assert {p: p.stat().st_mtime_ns for p in (curve_run / "curve").rglob("results.json")} == stamps
