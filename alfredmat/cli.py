@@ -205,7 +205,7 @@ def bench_preprocess(
 ) -> None:
     """Time preprocessing from scratch: trajectories/s and output MB."""
     from alfredmat.alfred.splits import AlfredRootError
-    from alfredmat.bench_preprocess import bench
+    from alfredmat.bench.preprocess import bench
 
     try:
         result = bench(alfred_root, split_list(splits), workers)
@@ -420,7 +420,7 @@ def bench_train(
 ) -> None:
     """Time one training step (10-subgoal episode, BERT-base-sized random LM): clean, MAT α=7 fused, naive;
     and the CPU configuration (--lm tiny and --lm minilm, 4 real-sized episodes): clean, MAT α=7 fused."""
-    from alfredmat.bench_train import BenchTrainConfig, run
+    from alfredmat.bench.train import BenchTrainConfig, run
 
     r = run(BenchTrainConfig(repeats=repeats, naive_repeats=naive_repeats, threads=threads))
     if as_json:
@@ -449,8 +449,8 @@ def bench_gpu(
     workers: int = typer.Option(8, min=1, help="Preprocessing worker processes."),
 ) -> None:
     """The CUDA path run for real once: preprocess, train (CUDA bf16 vs CPU fp32), eval, step times, torchrun."""
-    from alfredmat.bench_gpu import DEFAULT_ALFRED_SRC, GpuCheckConfig, NoCudaError
-    from alfredmat.bench_gpu import run as run_check
+    from alfredmat.bench.gpu import DEFAULT_ALFRED_SRC, GpuCheckConfig, NoCudaError
+    from alfredmat.bench.gpu import run as run_check
 
     out = out or ("runs/gpu-check-plan.json" if dry_run else "docs/results/gpu/summary.json")
     try:
@@ -678,7 +678,7 @@ def bench_eval(
 ) -> None:
     """Time the evaluation of a whole split in the symbolic world (episodes/s, SR, GC), per perception profile."""
     from alfredmat.alfred.splits import AlfredRootError
-    from alfredmat.evaluate.bench import bench_eval as bench
+    from alfredmat.bench.eval import bench_eval as bench
     from alfredmat.evaluate.parallel import default_workers
 
     if subgoals is not None:

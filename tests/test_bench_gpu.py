@@ -13,7 +13,7 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from alfredmat import bench_gpu
+from alfredmat.bench import gpu as bench_gpu
 from alfredmat.cli import app
 
 STEPS = ["1_preprocess", "2_train", "3_eval", "4_bench", "5_torchrun"]

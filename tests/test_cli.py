@@ -23,7 +23,8 @@ from alfredmat.train.config import TrainConfig
 
 # TrainConfig fields with no flag of their own: set with --config (a run's config.toml layout).
 CONFIG_ONLY = {"bf16", "optim.weight_decay", "optim.beta1", "optim.beta2", "adversarial.eps_num"}
-CONFIG_ONLY_SECTIONS = ("model.", "lm.tiny.")
+CONFIG_ONLY_SECTIONS = ("model.", "lm.tiny.")  # the model's shape: set with --config
+FLAGGED_IN_CONFIG_ONLY_SECTIONS = {"model.lm_readout"}  # a recipe choice, not a shape
 NOT_FLAGS = {"out", "config", "resume"}  # train's own options: the run directory, the settings file, resume
 
 
@@ -55,7 +56,8 @@ def test_every_train_flag_sets_one_config_field_with_its_default() -> None:
         assert p.default is None  # the config's default (or --config's, or the resumed run's) applies
         assert not shown or shown in p.help, (name, p.help)
     unflagged = set(defaults) - set(targets) - {"out"}
-    assert unflagged == {f for f in defaults if f in CONFIG_ONLY or f.startswith(CONFIG_ONLY_SECTIONS)}
+    assert unflagged == {f for f in defaults if f in CONFIG_ONLY or f.startswith(CONFIG_ONLY_SECTIONS)
+                         } - FLAGGED_IN_CONFIG_ONLY_SECTIONS
 
 
 def _field_defaults(cls: type) -> dict[str, object]:

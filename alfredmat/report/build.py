@@ -92,8 +92,8 @@ def build_report(run_dirs: list[str | Path], baseline: str | None = None, primar
 
 
 def archive_runs(rep: Report, dest: str | Path) -> list[Path]:
-    """Slim, committable copies of the report's runs (`alfredmat.archive`), read back like the originals."""
-    from alfredmat.archive import archive_run
+    """Slim, committable copies of the report's runs (`alfredmat.report.archive`), read back like the originals."""
+    from alfredmat.report.archive import archive_run
 
     runs = [r for row in rep.rows for r in row.runs]
     return [archive_run(Path(r.path), Path(dest), r.diagnostics) for r in runs]

@@ -116,7 +116,7 @@ def read_run(run_dir: str | Path) -> Run:
     if not splits:
         raise ReportError(f"{run_dir}: no eval/<split>/results.json")
     diagnostics = read_diagnostics(run_dir / "metrics.jsonl")
-    archived = run_dir / "diagnostics.json"  # an archived run (`alfredmat.archive`) keeps the figures, not the steps
+    archived = run_dir / "diagnostics.json"  # an archived run (`alfredmat.report.archive`) keeps the figures, not the steps
     if not diagnostics and archived.is_file():
         data = json.loads(archived.read_text())
         diagnostics = {k: float(v) for k, v in data.items() if k in DIAGNOSTICS or k == "steps"}

@@ -145,7 +145,7 @@ def plan(work: Path, alfred_src: Path, gpus: int, workers: int = 8) -> list[Step
                    detail={"runs": [str(bert), str(minilm)]}),
              Check("loss_curves_agree", f"`loss` of the first {COMPARE_STEPS} steps, CUDA bf16 vs CPU fp32 (MiniLM): "
                    f"mean relative difference <= {LOSS_TOL_MEAN}, every step <= {LOSS_TOL_MAX} (dropout streams "
-                   "differ between the devices; see LOSS_TOL_* in alfredmat/bench_gpu.py)",
+                   "differ between the devices; see LOSS_TOL_* in alfredmat/bench/gpu.py)",
                    detail={"cuda": str(minilm), "cpu": str(minilm_cpu), "tol_mean": LOSS_TOL_MEAN,
                            "tol_max": LOSS_TOL_MAX}),
              Check("mat_diagnostics_bf16", f"both CUDA runs, all {TRAIN_STEPS} steps: delta_ratio_l/g/s in "
@@ -285,7 +285,7 @@ def _lms() -> dict:
     """The LM shapes time_steps can build (bert-base: `BertConfig()`; tiny: the `--lm tiny` shape, for tests)."""
     from transformers import BertConfig
 
-    from alfredmat.bench_train import CPU_LMS
+    from alfredmat.bench.train import CPU_LMS
 
     return {"bert-base": BertConfig(), "tiny": CPU_LMS["tiny"]}
 
@@ -304,7 +304,7 @@ def time_steps(device: str = "cuda", lm: str = "bert-base", repeats: int = 5, na
     from transformers import AutoModel
 
     from alfredmat.adversarial import AdversarialConfig, adversarial_step
-    from alfredmat.bench_train import BenchTrainConfig, synthetic_batch
+    from alfredmat.bench.train import BenchTrainConfig, synthetic_batch
     from alfredmat.model import ModelConfig, SubgoalModel
     from alfredmat.train import OptimConfig, make_optimizer
 
