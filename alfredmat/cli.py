@@ -821,7 +821,7 @@ def _grid_submitit(cfg, cluster_opts: dict, slurm_option: list[str], wait: bool)
     import subprocess
 
     try:
-        from alfredmat.launch import SubmititConfig, parse_slurm_options, submit_grid
+        from alfredmat.grid.scheduler import SubmititConfig, parse_slurm_options, submit_grid
     except ModuleNotFoundError as e:
         if e.name != "submitit":
             raise

@@ -16,7 +16,7 @@ import pytest
 pytest.importorskip("submitit")
 
 from alfredmat.grid import GridConfig, run_grid  # noqa: E402
-from alfredmat.launch import SubmititConfig, cell_status, parse_slurm_options, submit_grid  # noqa: E402
+from alfredmat.grid.scheduler import SubmititConfig, cell_status, parse_slurm_options, submit_grid  # noqa: E402
 
 TRAIN = ("--lm", "tiny", "--max-steps", "2", "--batch-size", "2", "--no-progress")
 EVAL = ("--limit", "2", "--no-progress")

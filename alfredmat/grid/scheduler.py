@@ -29,7 +29,9 @@ import submitit
 from submitit.core.job_environment import JobEnvironment
 from submitit.core.utils import DelayedSubmission, JobPaths
 
-from alfredmat.grid import CellSpec, GridConfig, LiveTable, cell_commands, cell_state, record_invocation, run_cell
+from alfredmat.grid.cells import CellSpec, GridConfig, cell_commands, cell_dir, cell_state
+from alfredmat.grid.local import record_invocation, run_cell
+from alfredmat.grid.table import LiveTable
 from alfredmat.util.io import atomic_write_text
 from alfredmat.util.log import get_logger
 
@@ -261,7 +263,7 @@ def submit_grid(cfg: GridConfig, scfg: SubmititConfig, echo=print) -> list[CellS
     no_sbatch = scfg.cluster == "slurm" and shutil.which("sbatch") is None
     if cfg.dry_run:  # writes nothing
         for spec in specs:
-            resume = (out / "cells" / spec.name / "checkpoints" / "last").is_file()
+            resume = (cell_dir(out, spec) / "checkpoints" / "last").is_file()
             for cmd in cell_commands(cfg, spec, resume):
                 echo(shlex.join(cmd))
         if no_sbatch:

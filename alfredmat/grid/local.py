@@ -1,0 +1,138 @@
+"""`alfredmat grid`: train + evaluate every cell of an ablation grid, resumably and in parallel.
+
+    alfredmat grid --out runs/t3 --preset paper-table3 --seeds 0,1,2 --shards shards --alfred-root ~/alfred
+
+A cell is one (perturbation set, α, optimiser, seed). Its directory is an ordinary run directory
+(`alfredmat train --out`), evaluated on valid_seen and valid_unseen (`alfredmat eval --run`), so
+`alfredmat report GRID/cells/*` reads it like any run. Each cell is a chain of separate
+`alfredmat` processes whose command lines are printed (and saved in GRID/commands/<cell>.sh, their
+output in GRID/logs/<cell>.log). Here the cells run in local processes, `--jobs` at a time;
+`alfredmat.grid.scheduler` (`--launcher submitit`) runs the same `run_cell` as one scheduler job per cell. A
+finished cell is skipped on a rerun, a half-trained one resumes from its checkpoint (`train --resume`),
+and a failing cell is recorded in its `cell.json` while the others go on.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict
+from pathlib import Path
+
+from alfredmat.grid.cells import CellSpec, GridConfig, cell_commands, cell_dir, cell_state, done_record, eval_results
+from alfredmat.grid.table import LiveTable
+from alfredmat.util.io import atomic_write_text
+from alfredmat.util.provenance import record as provenance
+
+
+def run_cell(cfg: GridConfig, spec: CellSpec, states: dict[str, str],
+             preexec: Callable[[], None] | None = None) -> str:
+    """Run one cell's chain of commands; returns the final status. `preexec` runs in each command's
+    process before it starts (the submitit launcher keeps the preemption signal away from the commands
+    and ties their lives to the job's)."""
+    run = cell_dir(cfg.out, spec)
+    prior = cell_state(cfg, spec)
+    if prior == "done":
+        states[spec.name] = "done (kept)"
+        return "done"
+    resume = (run / "checkpoints" / "last").is_file()
+    done_before = done_record(run)
+    trained = done_before is not None
+    if not resume and not trained and run.exists():
+        shutil.rmtree(run)  # killed before its first checkpoint: nothing to keep, start the cell afresh
+    cmds = cell_commands(cfg, spec, resume=resume)
+    # a cell finished before (say, under fewer perception profiles) is not retrained; finished evaluations stay
+    todo = [not trained] + [not r.exists() for r in eval_results(cfg, spec)]
+    # a trained cell's seconds so far (its training, earlier evaluations): cell.json's figure stays the total
+    before = done_before.get("seconds", 0.0) if done_before is not None else 0.0
+    run.mkdir(parents=True, exist_ok=True)
+    grid_dir = Path(cfg.out)
+    atomic_write_text(grid_dir / "commands" / f"{spec.name}.sh", "\n".join(shlex.join(c) for c in cmds) + "\n")
+    log = grid_dir / "logs" / f"{spec.name}.log"
+    log.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    for i, cmd in enumerate(cmds):
+        if not todo[i]:
+            continue
+        states[spec.name] = ("training" if i == 0 else f"eval {_eval_label(cmd)}")
+        with log.open("a") as fh:
+            fh.write(f"$ {shlex.join(cmd)}\n")
+            fh.flush()
+            rc = subprocess.run([sys.executable, "-m", "alfredmat", *cmd[1:]], stdout=fh, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, env=child_env(cfg.jobs),
+                                preexec_fn=preexec).returncode
+        if rc != 0:
+            _record(run, "failed", f"`{shlex.join(cmd)}` exited {rc}; see {log}", before + time.time() - t0, spec)
+            states[spec.name] = "failed"
+            return "failed"
+    _record(run, "done", "", before + time.time() - t0, spec)
+    states[spec.name] = "done"
+    return "done"
+
+
+def _eval_label(cmd: list[str]) -> str:
+    split = "valid_" + cmd[cmd.index("--split") + 1]
+    split += f" ({cmd[cmd.index('--perception') + 1]})" if "--perception" in cmd else ""
+    split += f" (language {cmd[cmd.index('--language') + 1]})" if "--language" in cmd else ""
+    return split + (" subgoals" if "--subgoals" in cmd else "")
+
+
+def child_env(jobs: int, environ: dict[str, str] | None = None, cores: int | None = None) -> dict[str, str]:
+    """The environment of a cell's commands: the cores shared out between the parallel cells.
+
+    Two cells with two threads each on two cores run slower together than one after the other
+    (measured: 100 MAT steps 0.53 s/step alone, 0.69 s/step each as two one-thread jobs, so 1.5x
+    the throughput); a user's own OMP_NUM_THREADS wins.
+    """
+    env = dict(os.environ if environ is None else environ)
+    if jobs > 1 and "OMP_NUM_THREADS" not in env:
+        env["OMP_NUM_THREADS"] = str(max(1, (cores or os.cpu_count() or 1) // jobs))
+    return env
+
+
+def _record(run: Path, status: str, error: str, seconds: float, spec: CellSpec) -> None:
+    atomic_write_text(run / "cell.json", json.dumps({"status": status, "error": error, "seconds": round(seconds, 1),
+                                                     "cell": {**asdict(spec.condition), "seed": spec.seed}},
+                                                    indent=1) + "\n")
+
+
+# --- the grid ------------------------------------------------------------------------------------
+def run_grid(cfg: GridConfig) -> dict[str, str]:
+    """Run every cell (up to `jobs` at once); returns cell name → final status."""
+    specs = cfg.specs()
+    out = Path(cfg.out)
+    for spec in specs:
+        resume = (cell_dir(out, spec) / "checkpoints" / "last").is_file()
+        for cmd in cell_commands(cfg, spec, resume):
+            print(shlex.join(cmd), flush=True)
+    if cfg.dry_run:  # writes nothing
+        return {s.name: cell_state(cfg, s) for s in specs}
+    out.mkdir(parents=True, exist_ok=True)
+    record_invocation(out, cfg, specs)
+    states = {s.name: cell_state(cfg, s) for s in specs}
+    with LiveTable(states, cfg.show_table), ThreadPoolExecutor(max_workers=cfg.jobs) as pool:
+        results = dict(zip([s.name for s in specs], pool.map(lambda s: run_cell(cfg, s, states), specs)))
+    status = out / "status.json"
+    earlier = json.loads(status.read_text()) if status.is_file() else {}
+    atomic_write_text(status, json.dumps({**earlier, **results}, indent=1) + "\n")
+    return results
+
+
+def record_invocation(out: Path, cfg: GridConfig, specs: list[CellSpec], launcher: dict | None = None) -> None:
+    """grid.json: every invocation's config (and launcher options), and the union of their cells (two
+    presets may share a grid directory, and so their common cells, such as the baseline); other keys
+    (the submitit launcher's "jobs") are kept."""
+    path = out / "grid.json"
+    prior = json.loads(path.read_text()) if path.is_file() else {}
+    runs = prior.pop("invocations", [prior.pop("config")] if "config" in prior else [])
+    cells = list(dict.fromkeys([*prior.pop("cells", []), *(s.name for s in specs)]))
+    this = {**asdict(cfg), **({"launcher": launcher} if launcher else {}), "record": provenance()}
+    atomic_write_text(path, json.dumps({"invocations": [*runs, this], "cells": cells, **prior},
+                                       indent=1, default=list) + "\n")
