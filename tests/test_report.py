@@ -118,6 +118,11 @@ def test_optimizer_settings_and_differences(tmp_path):
     assert "`lm.name=tiny`" in render_markdown(rep)
     rep = build_report(runs + [make_run(tmp_path, "w", "l,g,s", 7, 1, [0, 1], lm="bert-base-uncased")])
     assert rep.varying == ["lm.name"] and "Runs also differ in" in render_markdown(rep)
+    newer = runs[1] / "config.toml"  # a setting newer than the other runs, at its default: no difference
+    newer.write_text(newer.read_text().replace("[adversarial]", '[model]\nlm_readout = "cls"\n[adversarial]'))
+    assert build_report(runs).varying == []
+    newer.write_text(newer.read_text().replace('lm_readout = "cls"', 'lm_readout = "mean"'))
+    assert build_report(runs).varying == ["model.lm_readout"]
 
 
 def test_literal_step_runs_are_their_own_rows(tmp_path):

@@ -9,7 +9,7 @@ from alfredmat.report.language import build_language, render_language_markdown
 from alfredmat.report.plots import plot_alpha, plot_noise, plot_sr
 from alfredmat.report.render import render_csv, render_markdown, render_robustness_csv, render_tex
 from alfredmat.report.robustness import build_robustness
-from alfredmat.report.runs import SPLITS, ReportError, Run, read_run
+from alfredmat.report.runs import SPLITS, ReportError, Run, default_settings, read_run
 from alfredmat.report.stats import Report, adjust_rows, boot_draws, per_type_split, row_stats
 from alfredmat.util.io import atomic_write_text
 
@@ -81,7 +81,8 @@ def build_report(run_dirs: list[str | Path], baseline: str | None = None, primar
                 top = max(r.cells[s][m].mean for r in rows)
                 best[(s, m)] = {r.condition for r in rows if r.cells[s][m].mean >= top - 1e-12}
     all_keys = sorted(set().union(*(r.settings for r in runs))) if runs else []
-    values = {k: {r.settings.get(k, "—") for r in runs} for k in all_keys}
+    defaults = default_settings()  # a setting a run's config.toml does not name: the run had its default
+    values = {k: {r.settings.get(k, defaults.get(k, "—")) for r in runs} for k in all_keys}
     shared = {k: next(iter(v)) for k, v in values.items() if len(v) == 1}
     rep = Report(rows, {s: len(keys[s]) for s in splits}, best, shared, [k for k, v in values.items() if len(v) > 1],
                  skipped, baseline=base_cond.label if base_cond is not None else "", primary=first, family_size=family,

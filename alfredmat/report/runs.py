@@ -64,10 +64,21 @@ _NOT_SETTINGS = {"out", "seed", "progress", "data.shards", "data.workers", "adve
 _EVAL_SETTINGS = ("policy", "every", "limit", "sample", "max_subgoals", "expert_nav")
 
 
+def _as_setting(value: object) -> str:
+    return ",".join(map(str, value)) if isinstance(value, (list, tuple)) else str(value)
+
+
+def default_settings() -> dict[str, str]:
+    """Every training setting at its default, as `_settings` spells them: what a run made before a setting
+    existed ran with, so that it does not "differ" in that setting from a newer run at the default."""
+    from alfredmat.train.config import TrainConfig
+
+    return {k: _as_setting(v) for k, v in flatten(TrainConfig(out="").to_dict()).items() if k not in _NOT_SETTINGS}
+
+
 def _settings(raw: dict, run_dir: Path) -> dict[str, str]:
     """The training settings its config.toml spells out (dotted keys) and its evaluation's subset options."""
-    flat = {k: ",".join(map(str, v)) if isinstance(v, list) else str(v)
-            for k, v in flatten(raw).items() if k not in _NOT_SETTINGS}
+    flat = {k: _as_setting(v) for k, v in flatten(raw).items() if k not in _NOT_SETTINGS}
     ev = run_dir / "eval" / "valid_unseen"
     if (ev / "config.toml").is_file():
         eval_cfg = RunDir(ev).config()  # UnreadableFileError naming the file when damaged
