@@ -9,12 +9,14 @@ directory, `alfredmat synth` (4 rooms), `preprocess`, `grid` (HLSM and MAT l,g,s
 episodes.jsonl byte for byte, every results.json with its one clock field (`config.finished_at`) removed, the
 report's report.csv and report.md byte for byte, and each cell's last checkpoint tensor by tensor (weights and
 Adam state). Provenance files (run.json, config.toml's [record], identity.json) name the commit and the time and
-are not compared. Prints one line per compared file and exits 1 when anything differs.
+are not compared. Prints one line per compared file, the first lines of a unified diff for a text file that
+differs, and exits 1 when anything differs; `--keep DIR` keeps both revisions' outputs there.
 """
 
 from __future__ import annotations
 
 import argparse
+import difflib
 import json
 import os
 import shutil
@@ -88,6 +90,10 @@ def compare(a: Path, b: Path) -> list[str]:
         rel = Path("report") / name
         same = (b / rel).is_file() and (a / rel).read_bytes() == (b / rel).read_bytes()
         lines.append(f"{'same  ' if same else 'DIFFER'} {rel}")
+        if not same and (b / rel).is_file():
+            diff = difflib.unified_diff((a / rel).read_text().splitlines(), (b / rel).read_text().splitlines(),
+                                        "base", "new", lineterm="", n=0)
+            lines += [f"    {line[:300]}" for line in list(diff)[:20]]
     for cell in sorted((a / "grid" / "cells").iterdir()):
         ta, tb = checkpoint_tensors(cell), checkpoint_tensors(b / "grid" / "cells" / cell.name)
         differ = sorted(k for k in ta.keys() | tb.keys() if k not in ta or k not in tb or not torch.equal(ta[k], tb[k]))
@@ -100,6 +106,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("base")
     p.add_argument("new")
+    p.add_argument("--keep", type=Path, help="keep both revisions' outputs in this directory (base/, new/)")
     args = p.parse_args()
     repo = Path(subprocess.run(["git", "rev-parse", "--show-toplevel"], capture_output=True, text=True,
                                check=True).stdout.strip())
@@ -117,9 +124,14 @@ def main() -> None:
                 if (tmp / f"src-{key}").exists():
                     subprocess.run(["git", "-C", str(repo), "worktree", "remove", "--force", str(tmp / f"src-{key}")])
         lines = compare(outputs["a"], outputs["b"])
+        if args.keep:
+            args.keep.mkdir(parents=True, exist_ok=True)
+            for key, name in (("a", "base"), ("b", "new")):
+                shutil.copytree(outputs[key], args.keep / name, dirs_exist_ok=True)
     print("\n".join(lines))
-    differ = sum(line.startswith("DIFFER") for line in lines)
-    print(f"{args.base} vs {args.new}: {len(lines) - differ} of {len(lines)} compared files identical")
+    compared = [line for line in lines if not line.startswith("    ")]
+    differ = sum(line.startswith("DIFFER") for line in compared)
+    print(f"{args.base} vs {args.new}: {len(compared) - differ} of {len(compared)} compared files identical")
     sys.exit(1 if differ else 0)
 
 
