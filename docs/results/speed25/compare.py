@@ -37,7 +37,7 @@ def figures(cell: Path) -> dict[str, float]:
         out[f"type acc {tag}"] = tf.get("type_accuracy", float("nan"))
         out[f"arg acc {tag}"] = tf.get("argument_accuracy", float("nan"))
     diag = cell / "diagnostics.json"
-    if diag.is_file():
+    if diag.is_file() and not cell.name.startswith("hlsm"):  # HLSM's diagnostics are zero by construction
         d = json.loads(diag.read_text())
         out.update({"KL": d.get("kl", 0.0), "adv gain": d.get("adv_gain", 0.0), "δ/φ l": d.get("delta_ratio_l", 0.0)})
     return out
@@ -59,7 +59,8 @@ def table() -> str:
             b = np.array([f[name] for f in after])
             d, se = welch(a, b)
             fmt = (lambda x: f"{x:.1f}") if name.startswith(("SR", "GC")) else (lambda x: f"{x:.3f}")
-            inside = "yes" if a.min() <= b.mean() <= a.max() else "no"
+            slack = 0.05 if name.startswith(("SR", "GC")) else 5e-4  # half the last printed digit
+            inside = "yes" if a.min() - slack <= b.mean() <= a.max() + slack else "no"
             lines.append(f"| {label} | {name} | {' / '.join(fmt(x) for x in a)} ({fmt(a.mean())}) | "
                          f"{' / '.join(fmt(x) for x in b)} ({fmt(b.mean())}) | {fmt(d)} ± {fmt(se)} | {inside} |")
     return "\n".join(lines)
