@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 from alfredmat.evaluate.config import EvalConfig
-from alfredmat.util.errors import read_toml
 from alfredmat.util.io import atomic_write_text
 
 CURVE_DIR = "curve"
@@ -66,15 +65,21 @@ def checkpoint_steps(run: Path) -> list[tuple[int, Path]]:
     return found
 
 
+def training_config(run: Path):
+    """The run's TrainConfig, read as `alfredmat train` reads it (its one reader: defaults, checks, old names)."""
+    from alfredmat.train.config import config_from_dict, read_config_file
+
+    return config_from_dict(read_config_file(run / "config.toml"))
+
+
 def steps_per_epoch(run: Path, train_shards: Path) -> int:
     """Optimiser steps in one epoch of the run (one rank): ⌈annotations / batch size⌉."""
-    cfg = read_toml(run / "config.toml")
+    data = training_config(run).data
     manifest = json.loads((train_shards / "manifest.json").read_text())
     episodes = manifest["counts"]["annotations"]
-    limit = cfg.get("data", {}).get("limit_episodes", 0)
-    if limit:
-        episodes = min(episodes, limit)
-    return math.ceil(episodes / cfg.get("data", {}).get("batch_size", 1))
+    if data.limit_episodes:
+        episodes = min(episodes, data.limit_episodes)
+    return math.ceil(episodes / data.batch_size)
 
 
 def _split_row(results_file: Path, split: str) -> dict[str, float]:
@@ -110,7 +115,7 @@ def run(cfg: CurveConfig, progress: Callable[[str], Any] | None = None) -> list[
     checkpoints = checkpoint_steps(run_dir)
     if not checkpoints:
         raise FileNotFoundError(f"{run_dir}: no checkpoints in {run_dir / 'checkpoints'}")
-    shards = Path(cfg.train_shards or read_toml(run_dir / "config.toml")["data"]["shards"])
+    shards = Path(cfg.train_shards or training_config(run_dir).data.shards)
     per_epoch = steps_per_epoch(run_dir, shards)
     rows = []
     for step, ckpt in checkpoints:
