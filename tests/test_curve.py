@@ -52,3 +52,7 @@ def test_curve_rows_are_the_checkpoints_own_evaluations(curve_run, tiny_alfred, 
     assert len(stamps) == 4
     run_curve(CurveConfig(str(curve_run), str(root), fit_episodes=4))
     assert {p: p.stat().st_mtime_ns for p in (curve_run / "curve").rglob("results.json")} == stamps
+    with pytest.raises(ValueError, match="evaluated with --every 1"):  # another subset is not mixed in silently
+        run_curve(CurveConfig(str(curve_run), str(root), fit_episodes=4, every=2))
+    rows = run_curve(CurveConfig(str(curve_run), str(root), fit_episodes=2))  # another fit size is scored again
+    assert [r["fit_episodes"] for r in rows] == [2, 2]

@@ -12,6 +12,7 @@ resumed training run is picked up by the next call.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 from collections.abc import Callable
@@ -91,17 +92,28 @@ def _split_row(results_file: Path, split: str) -> dict[str, float]:
             f"{split}_arg_acc": tf.get("argument_accuracy", float("nan"))}
 
 
+def _check_same_evaluation(results_file: Path, cfg: CurveConfig, checkpoint: Path) -> None:
+    """An existing evaluation is reused only when it evaluated this checkpoint with this episode subset."""
+    done = json.loads(results_file.read_text()).get("config", {})
+    if done.get("every") != cfg.every or Path(done.get("checkpoint") or "").name != checkpoint.name:
+        raise ValueError(f"{results_file}: evaluated with --every {done.get('every')} on {done.get('checkpoint')}, "
+                         f"not --every {cfg.every} on {checkpoint}; remove {results_file.parent.parent} to evaluate again")
+
+
 def _fit(cfg: CurveConfig, checkpoint: Path, shards: Path, out: Path) -> dict[str, Any]:
-    """Teacher-forced figures on the first fit_episodes training annotations (cached in fit.json)."""
+    """Teacher-forced figures on the first fit_episodes training annotations (cached in fit.json, and scored
+    again when it holds another number of annotations)."""
     if (out / FIT_FILE).is_file():
-        return json.loads((out / FIT_FILE).read_text())
+        cached = json.loads((out / FIT_FILE).read_text())
+        if cached.get("requested") == cfg.fit_episodes and cached.get("shards") == str(shards):
+            return cached
     from alfredmat.evaluate.teacher_forced import teacher_forced
     from alfredmat.train.checkpoint import load_predictor
 
     tf = teacher_forced(load_predictor(str(checkpoint), cfg.device), str(shards),
                         limit_episodes=cfg.fit_episodes, show_progress=False)
-    fit = {"shards": str(shards), "type_accuracy": tf.type_accuracy, "argument_accuracy": tf.argument_accuracy,
-           "episodes": tf.episodes}
+    fit = {"shards": str(shards), "requested": cfg.fit_episodes, "type_accuracy": tf.type_accuracy,
+           "argument_accuracy": tf.argument_accuracy, "episodes": tf.episodes}
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / FIT_FILE, json.dumps(fit, indent=1) + "\n")
     return fit
@@ -125,7 +137,9 @@ def run(cfg: CurveConfig, progress: Callable[[str], Any] | None = None) -> list[
             if progress:
                 progress(f"step {step}: {split}")
             results_file = out / split / "results.json"
-            if not results_file.is_file():
+            if results_file.is_file():
+                _check_same_evaluation(results_file, cfg, ckpt)
+            else:
                 job.run(EvalConfig(cfg.alfred_root, split, str(out / split), "model", run=str(run_dir),
                                    checkpoint=str(ckpt), every=cfg.every, device=cfg.device), workers=cfg.workers)
             row.update(_split_row(results_file, split))
@@ -143,12 +157,11 @@ def run(cfg: CurveConfig, progress: Callable[[str], Any] | None = None) -> list[
 def write_curve(rows: list[dict[str, float]], out: Path) -> None:
     """curve.csv (COLUMNS, one row per checkpoint) and curve.png (SR and teacher-forced type accuracy)."""
     out.mkdir(parents=True, exist_ok=True)
-    tmp = out / "curve.csv.tmp"
-    with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(COLUMNS), extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
-    tmp.replace(out / "curve.csv")
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=list(COLUMNS), extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(out / "curve.csv", text.getvalue())
     plot_curves({"": rows}, out / "curve.png")
 
 

@@ -17,7 +17,7 @@ from alfredmat.condition import Condition
 from alfredmat.defaults import DEFAULT_EPSILON_RATIO
 from alfredmat.evaluate.records import RunDir
 from alfredmat.report.subgoals import read_subgoal_results
-from alfredmat.train.config import config_from_dict, flatten, read_config_file
+from alfredmat.train.config import TrainConfig, config_from_dict, flatten, read_config_file
 from alfredmat.util.errors import UnreadableFileError
 
 SPLITS = ("valid_unseen", "valid_seen")
@@ -71,8 +71,6 @@ def _as_setting(value: object) -> str:
 def default_settings() -> dict[str, str]:
     """Every training setting at its default, as `_settings` spells them: what a run made before a setting
     existed ran with, so that it does not "differ" in that setting from a newer run at the default."""
-    from alfredmat.train.config import TrainConfig
-
     return {k: _as_setting(v) for k, v in flatten(TrainConfig(out="").to_dict()).items() if k not in _NOT_SETTINGS}
 
 
