@@ -261,3 +261,56 @@ print(libc.mallinfo2().fordblks)
     free_bytes = {mode: int(subprocess.run([sys.executable, "-c", probe, mode], capture_output=True, text=True,
                                             check=True).stdout) for mode in ("off", "on")}
     assert free_bytes["on"] >= 16 * 1024 * 1024 > free_bytes["off"], free_bytes
+
+
+def test_map_kept_per_pose_equals_looking_again_at_every_step() -> None:
+    """The runner skips the floor test at a pose it has stood at and reuses the objects in view at a pose
+    since the last interaction; the map equals one built by testing every view from scratch."""
+    from sim_helpers import oid, runner, tiny_world
+
+    from alfredmat.alfred.observe import visible
+
+    w = tiny_world()
+    r = runner(w, observe=True)
+    floor_xz = np.array(sorted(w.floor), dtype=np.float64) * 0.25
+    floor_pts = np.column_stack([floor_xz[:, 0], np.zeros(len(floor_xz)), floor_xz[:, 1]])
+    floor_flat = r.grid.flat_cells_2d(floor_xz)
+    ref_floor: set[int] = set()
+    ref_seen: dict[str, tuple[str, tuple[float, ...]]] = {}
+
+    def look_from_scratch() -> None:
+        cam = w.camera()
+        cells = floor_flat[cam.in_view(floor_pts)]
+        ref_floor.update(int(c) for c in cells if c >= 0)
+        ids = [i for i in w.objects if i not in w.removed and not w.in_hand(i)]
+        pos = np.array([w.objects[i].position for i in ids])
+        for i in visible(cam, ids, pos, {i for i in ids if w.hidden(i)}):
+            ref_seen[i] = (w.objects[i].object_type, tuple(w.objects[i].position))
+
+    look_from_scratch()
+    walk = ["RotateLeft_90"] * 4 + ["MoveAhead_25", "RotateRight_90", "RotateLeft_90", "LookDown_15", "LookUp_15"] \
+        + ["RotateLeft_90"] * 4
+    for a in walk:
+        r.step(a)
+        look_from_scratch()
+    r.step("OpenObject", oid(w, "Fridge"))  # an interaction: the mug comes into view from a pose seen before
+    look_from_scratch()
+    for a in ["RotateLeft_90"] * 4:
+        r.step(a)
+        look_from_scratch()
+    assert r.seen is not None
+    assert r.seen.floor == ref_floor
+    assert {k: (t, tuple(p)) for k, (t, p) in r.seen.seen.items()} == ref_seen
+    assert oid(w, "Mug") in ref_seen  # the interaction mattered: a stale view would have missed it
+
+
+def test_cached_path_to_a_cell_is_the_breadth_first_search() -> None:
+    from alfredmat.alfred.geometry import Pose
+    from alfredmat.sim.navigation import nearest_goal, path_to_cell
+
+    cells = frozenset((i, j) for i in range(9) for j in range(9)) - {(4, j) for j in range(1, 9)}
+    for start, goal in [((0, 0, 0), (8, 8)), ((8, 8, 3), (0, 0)), ((2, 5, 1), (6, 2))]:
+        found = nearest_goal(cells, Pose(start[0] * 0.25, start[1] * 0.25, start[2] * 90, 30),
+                             lambda s, g=goal: s[:2] == g)
+        assert found is not None
+        assert path_to_cell(cells, start, goal) == (found[0], tuple(found[1]))

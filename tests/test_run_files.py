@@ -47,3 +47,21 @@ def test_viz_finds_the_runs_own_evaluation_through_its_reader(tmp_path: Path) ->
     (default / "identity.json").write_text("{")
     with pytest.raises(UnreadableFileError, match="identity.json"):
         eval_config(viz)
+
+
+def test_a_resume_may_spell_a_path_another_way_but_not_name_another_one(tmp_path: Path, monkeypatch) -> None:
+    """Relative and absolute spellings (and a link) of the same ALFRED root are one run; another root is not."""
+    from alfredmat.evaluate.records import RunDirError
+
+    (tmp_path / "root").mkdir()
+    (tmp_path / "other").mkdir()
+    (tmp_path / "link").symlink_to(tmp_path / "root")
+    monkeypatch.chdir(tmp_path)
+    _record(tmp_path / "ev", EvalConfig("root", "unseen", str(tmp_path / "ev")))
+    for same in (str(tmp_path / "root"), "link", "./root"):
+        _record(tmp_path / "ev", EvalConfig(same, "unseen", str(tmp_path / "ev")))
+    assert RunDir(tmp_path / "ev").identity()["alfred_root"] == "root"  # the record keeps its first spelling
+    with pytest.raises(RunDirError, match="alfred_root"):
+        _record(tmp_path / "ev", EvalConfig("other", "unseen", str(tmp_path / "ev")))
+    with pytest.raises(RunDirError, match="alfred_root"):
+        _record(tmp_path / "ev", EvalConfig("missing", "unseen", str(tmp_path / "ev")))

@@ -39,8 +39,8 @@ class RunDir:
         clean = json.loads(json.dumps(identity))
         old = self.identity()
         if old is not None:
-            if old != clean:
-                diff = sorted(k for k in set(old) | set(clean) if old.get(k) != clean.get(k))
+            diff = sorted(k for k in set(old) | set(clean) if not _same_value(old.get(k), clean.get(k)))
+            if diff:
                 raise RunDirError(f"{self.path} holds a run with different {', '.join(diff)}; use another --out")
             return
         self.write_json(ident, clean)
@@ -94,6 +94,19 @@ class RunDir:
         tmp = path.with_name(path.name + ".tmp")
         tmp.write_text(json.dumps(obj, indent=2, ensure_ascii=False, allow_nan=False), encoding="utf-8")
         os.replace(tmp, path)
+
+
+def _same_value(recorded: Any, given: Any) -> bool:
+    """Equal, or two spellings of one existing path (relative and absolute, through a link): a resume from
+    another directory or with the path written out is the same run."""
+    if recorded == given:
+        return True
+    if isinstance(recorded, str) and isinstance(given, str) and recorded and given:
+        try:
+            return os.path.samefile(recorded, given)
+        except OSError:
+            return False
+    return False
 
 
 def _tomlable(d: dict[str, Any]) -> dict[str, Any]:

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from alfredmat.alfred.detector import NoisyDetector
-from alfredmat.alfred.geometry import VoxelGrid, step_pose
+from alfredmat.alfred.geometry import Pose, VoxelGrid, step_pose
 from alfredmat.alfred.observe import FLOOR_Y_M, OPENING_SPIN, ObservedMap, visible
 from alfredmat.alfred.perception import SURFACE_CLASSES
 from alfredmat.alfred.vocab import INTERACTIONS, NAVIGATION_ACTIONS
@@ -68,6 +68,11 @@ class Runner:
     _floor_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)
     _floor_flat: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
     _visible_cache: tuple[list[str], np.ndarray, set[str]] | None = field(default=None, repr=False)
+    # poses whose floor view is already in the map: seeing it again adds nothing (a set union)
+    _floor_seen_from: set[Pose] = field(default_factory=set, repr=False)
+    # under the oracle, the objects in view per pose since the last interaction (the same objects at the
+    # same positions, so the same view): a walk revisits poses, and every spin turns on the spot
+    _view_cache: dict[Pose, tuple[list[str], list[str], np.ndarray]] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
         if self.observe:
@@ -128,6 +133,7 @@ class Runner:
         assert self.seen is not None
         if action in INTERACTIONS:
             self._visible_cache = None  # only interactions move, hide or reveal objects
+            self._view_cache.clear()
         if action == "PickupObject" and self.world.held:
             self.seen.move(self.world.held, None)
         elif action == "SliceObject" and target_id:
@@ -139,8 +145,9 @@ class Runner:
         assert self.seen is not None
         w = self.world
         camera = w.camera()
-        if len(self._floor_points):
+        if len(self._floor_points) and w.pose not in self._floor_seen_from:
             self.seen.observe_floor(self._floor_flat[camera.in_view(self._floor_points)])
+            self._floor_seen_from.add(w.pose)
         if self._visible_cache is None:
             ids = [oid for oid in w.objects if oid not in w.removed and not w.in_hand(oid)]
             pos = np.array([w.objects[i].position for i in ids]).reshape(-1, 3)
@@ -148,10 +155,14 @@ class Runner:
         ids, pos, hidden = self._visible_cache
         if not ids:
             return
+        if self.perception is None and w.pose in self._view_cache:
+            self.seen.observe(*self._view_cache[w.pose])
+            return
         vis = visible(camera, ids, pos, hidden)
         idx = {oid: k for k, oid in enumerate(ids)}
         types, at = [w.objects[i].object_type for i in vis], pos[[idx[i] for i in vis]]
         if self.perception is None:
+            self._view_cache[w.pose] = (vis, types, at)
             self.seen.observe(vis, types, at)
             return
         surfaces = at[[k for k, t in enumerate(types) if t in SURFACE_CLASSES]]

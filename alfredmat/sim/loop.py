@@ -12,8 +12,10 @@ from alfredmat.sim.navigation import (
     horizon_towards,
     look_actions,
     nearest_goal,
+    path_to_cell,
     plan_path,
     pose_of,
+    state_of,
 )
 from alfredmat.sim.policy import EpisodeContext, Observation, Outcome, Policy, Subgoal
 from alfredmat.sim.reach import reach_failure
@@ -103,7 +105,7 @@ def explore(runner: Runner, cls: str) -> None:
     """Bounded exploration: visit spread-out waypoints, spinning at each, until `cls` is seen."""
     w, budget = runner.world, runner.steps + runner.limits.explore_steps
     for cell in exploration_waypoints(w.reachable, cell_of(w.pose.x, w.pose.z), runner.limits.explore_waypoints):
-        found = nearest_goal(w.reachable, w.pose, lambda s, c=cell: s[:2] == c)
+        found = path_to_cell(w.reachable, state_of(w.pose), cell)
         if found is None or runner.steps + len(found[1]) + 3 > budget:
             continue
         if not runner.walk(found[1]):

@@ -101,6 +101,15 @@ def nearest_goal(cells: frozenset[Cell], start: Pose, is_goal: Callable[[State],
     return None
 
 
+@lru_cache(maxsize=65536)
+def path_to_cell(cells: frozenset[Cell], start: State, cell: Cell) -> tuple[State, tuple[str, ...]] | None:
+    """nearest_goal from a lattice state to a cell (any heading), kept: exploration walks to the same
+    waypoints from the same states again and again (every annotation of a trial starts at one pose); the
+    search reads no horizon."""
+    found = nearest_goal(cells, pose_of(start, 0), lambda s: s[:2] == cell)
+    return None if found is None else (found[0], tuple(found[1]))
+
+
 def horizon_towards(pose: Pose, camera_height: float, position: tuple[float, float, float]) -> int:
     """The lattice horizon that best centres a point vertically in view."""
     dh = math.hypot(position[0] - pose.x, position[2] - pose.z)
