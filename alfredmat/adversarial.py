@@ -33,109 +33,22 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import torch
 
-from alfredmat.condition import MODALITIES, parse_perturb
-from alfredmat.defaults import DEFAULT_EPSILON_RATIO
+from alfredmat.adversarial_config import (  # noqa: F401 (re-exported: the settings' old home)
+    IMPLS,
+    OPTIMIZERS,
+    STEPS,
+    AdversarialConfig,
+)
+from alfredmat.condition import MODALITIES, parse_perturb  # noqa: F401 (parse_perturb re-exported)
+from alfredmat.defaults import DEFAULT_EPSILON_RATIO  # noqa: F401 (re-exported)
 from alfredmat.model.data import Batch
 from alfredmat.model.subgoal import Outputs, SubgoalModel, episode_mean, task_loss
 
-OPTIMIZERS = ("mat", "villa", "reference", "rdrop")
-IMPLS = ("auto", "fused", "naive")
-STEPS = ("literal", "scaled")
 Deltas = dict[str, torch.Tensor]
-
-
-@dataclass(frozen=True)
-class AdversarialConfig:
-    """Perturbation settings; defaults are the paper's Table 1, except ε, which the paper does not give.
-
-    Attributes:
-        perturb: which embeddings get a perturbation (subset of l, g, s, or a string such as "l,g,s" or
-            "none"); empty = HLSM baseline.
-        alpha: adversarial updates per step (mat/villa/rdrop) or passes (reference).
-        optimizer: mat | villa | reference | rdrop (see module docstring).
-        eta: perturbation step size η (scales the step only with step="scaled").
-        rho1, rho2: first/second moment decay rates (mat).
-        step: literal (the paper: unit step Δ/‖Δ‖_F, projected) | scaled (η·Δ/‖Δ‖_F, projected).
-        epsilon_ratio: ε-ball radius of each modality relative to the Frobenius norm of its clean
-            embedding in the episode (ε_m = r·‖φ_m‖_F); calibrated, docs/results/epsilon/README.md.
-        epsilon_ratio_l, epsilon_ratio_g, epsilon_ratio_s: per-modality ratios (0 = epsilon_ratio).
-        epsilon: an absolute radius for every modality instead of the ratios (0 = use the ratios).
-        eps_num: the small constant inside √(v̂ + ε) of the mat update.
-        kl_weight: λ of the symmetric KL term.
-        impl: auto (naive for reference and rdrop, fused otherwise) | fused (encoders once per step) |
-            naive (whole model per pass); `implementation` is the resolved one.
-    """
-
-    perturb: tuple[str, ...] = MODALITIES
-    alpha: int = 7
-    optimizer: str = "mat"
-    eta: float = 1e-3
-    rho1: float = 0.9
-    rho2: float = 0.999
-    step: str = "literal"
-    epsilon_ratio: float = DEFAULT_EPSILON_RATIO
-    epsilon_ratio_l: float = 0.0
-    epsilon_ratio_g: float = 0.0
-    epsilon_ratio_s: float = 0.0
-    epsilon: float = 0.0
-    eps_num: float = 1e-8
-    kl_weight: float = 1.5
-    impl: str = "auto"
-
-    def __post_init__(self) -> None:
-        perturb = parse_perturb(self.perturb) if isinstance(self.perturb, str) else tuple(self.perturb)
-        object.__setattr__(self, "perturb", perturb)
-        bad = set(self.perturb) - set(MODALITIES)
-        ratios = [self.epsilon_ratio_l, self.epsilon_ratio_g, self.epsilon_ratio_s]
-        checks = [
-            (not bad, f"perturb has unknown letters {sorted(bad)} (use l, g, s)"),
-            (self.alpha >= 1, f"alpha must be >= 1, got {self.alpha}"),
-            (self.optimizer in OPTIMIZERS, f"optimizer must be one of {OPTIMIZERS}, got {self.optimizer!r}"),
-            (self.impl in IMPLS, f"impl must be one of {IMPLS}, got {self.impl!r}"),
-            (self.step in STEPS, f"step must be one of {STEPS}, got {self.step!r}"),
-            (self.eta > 0, f"eta must be > 0, got {self.eta}"),
-            (self.epsilon_ratio > 0, f"epsilon_ratio must be > 0, got {self.epsilon_ratio}"),
-            (min(ratios) >= 0 and self.epsilon >= 0, "per-modality epsilon ratios and epsilon must be >= 0"),
-            (0 <= self.rho1 < 1 and 0 <= self.rho2 < 1, f"rho1, rho2 must be in [0, 1), got {self.rho1}, {self.rho2}"),
-            (self.kl_weight >= 0 and self.eps_num > 0, "kl_weight must be >= 0 and eps_num > 0"),
-            (not (self.optimizer == "rdrop" and self.impl == "fused"),
-             "optimizer rdrop needs impl naive: fused passes share the dropout masks, so they would be identical"),
-        ]
-        for ok, message in checks:
-            if not ok:
-                raise ValueError(f"AdversarialConfig: {message}")
-
-    @property
-    def enabled(self) -> bool:
-        """False for the HLSM baseline (no perturbation)."""
-        return bool(self.perturb)
-
-    @property
-    def implementation(self) -> str:
-        """fused | naive: `impl` with auto resolved (naive for reference, the code's estimator, and rdrop)."""
-        if self.impl != "auto":
-            return self.impl
-        return "naive" if self.optimizer in ("reference", "rdrop") else "fused"
-
-    @property
-    def literal_step(self) -> bool:
-        """True for the paper's unit step."""
-        return self.step == "literal"
-
-    def ratio(self, modality: str) -> float:
-        """r_m: the modality's own ratio, or the shared one."""
-        own = getattr(self, f"epsilon_ratio_{modality}")
-        return own if own > 0 else self.epsilon_ratio
-
-    def to_dict(self) -> dict:
-        """Plain dict (perturb as a list)."""
-        d = asdict(self)
-        d["perturb"] = list(self.perturb)
-        return d
 
 
 # --- per-episode norms -----------------------------------------------------------------------------

@@ -39,6 +39,14 @@ def parse_perturb(value: str | Iterable[str]) -> tuple[str, ...]:
     return tuple(m for m in MODALITIES if m in letters)
 
 
+def parse_perturb_text(value: str) -> tuple[str, ...]:
+    """`parse_perturb` of an option's text, where an empty value (an unset shell variable) is an error, not
+    the baseline."""
+    if not value.strip():
+        raise ValueError("empty: give any of l, g, s (e.g. l,g,s), or none for no perturbation")
+    return parse_perturb(value)
+
+
 @dataclass(frozen=True)
 class Condition:
     """A grid cell without its seed, a report row without its seeds: what distinguishes two methods.

@@ -21,29 +21,47 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from alfredmat.util.io import atomic_write_text
+from alfredmat.util.options import CONFIG_ONLY, flag
 
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """The demo's sizes and recipe (the module docstring says why these)."""
+    """The demo's sizes and recipe (the module docstring says why these); the command line sets out, epochs
+    and seed, the rest is the recipe.
+
+    Attributes:
+        out: directory for the generated data, runs and report.
+        scenes: generated rooms; the last quarter is valid_unseen.
+        episodes_per_scene: trajectories per room (3 annotations each).
+        seed: seed of the generated data and of training.
+        epochs: training epochs per model (passes over the 189 training annotations).
+        batch_size: annotations per optimiser step.
+        alpha: MAT's adversarial steps.
+        lr: Adam rate outside the language model.
+        lm_lr: rate of the language model when it is trained (`lm_frozen=False`).
+        lm: `--lm` of train: minilm (pretrained, offline package) or tiny (from scratch).
+        lm_frozen: keep the LM fixed (its outputs cached: no LM forward after the first epoch).
+        eval_every: evaluate every N-th episode of a split (3: one annotation per trial).
+        threads: torch threads (two on the busy 2-core machine: a step 3.5 s, against 0.26 s with one).
+    """
 
     out: str = "demo"
-    scenes: int = 12  # generated rooms; the last quarter is valid_unseen
-    episodes_per_scene: int = 8  # trajectories per room (3 annotations each)
-    seed: int = 0  # seeds the generated data and training
-    epochs: int = 2  # passes over the 189 training annotations
-    batch_size: int = 2  # annotations per optimiser step
-    alpha: int = 7  # MAT's adversarial steps
-    lr: float = 1e-3  # Adam rate outside the language model
-    lm_lr: float = 2e-4  # rate of the language model when it is trained (`lm_frozen=False`)
-    lm: str = "minilm"  # `--lm` of train: minilm (pretrained, offline package) or tiny (from scratch)
-    lm_frozen: bool = True  # keep the LM fixed (its outputs cached: no LM forward after the first epoch)
-    eval_every: int = 3  # evaluate every N-th episode of a split (3: one annotation per trial)
-    threads: int = 1  # torch threads (two on the busy 2-core machine: a step 3.5 s, against 0.26 s with one)
+    scenes: int = field(default=12, metadata=CONFIG_ONLY)
+    episodes_per_scene: int = field(default=8, metadata=CONFIG_ONLY)
+    seed: int = 0
+    epochs: int = field(default=2, metadata=flag(min=1))
+    batch_size: int = field(default=2, metadata=CONFIG_ONLY)
+    alpha: int = field(default=7, metadata=CONFIG_ONLY)
+    lr: float = field(default=1e-3, metadata=CONFIG_ONLY)
+    lm_lr: float = field(default=2e-4, metadata=CONFIG_ONLY)
+    lm: str = field(default="minilm", metadata=CONFIG_ONLY)
+    lm_frozen: bool = field(default=True, metadata=CONFIG_ONLY)
+    eval_every: int = field(default=3, metadata=CONFIG_ONLY)
+    threads: int = field(default=1, metadata=CONFIG_ONLY)
 
     def __post_init__(self) -> None:
         if min(self.epochs, self.batch_size, self.alpha, self.eval_every, self.threads) < 1:

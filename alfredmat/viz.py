@@ -11,16 +11,18 @@ from __future__ import annotations
 import colorsys
 import textwrap
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from alfredmat.alfred.geometry import GRID_XZ
 from alfredmat.alfred.vocab import CLASS_INDEX
+from alfredmat.evaluate.config import Device, Policy, default_out
+from alfredmat.sim.expert import ExpertNav
 from alfredmat.sim.recording import IssuedSubgoal, Recording, StepFrame
+from alfredmat.util.options import flag
 
 FPS = 4  # frames per second of the video: one frame per counted low-level step
 SCALE = 8  # pixels per map cell: the 61 × 61 map is 488 px square
@@ -29,7 +31,7 @@ MARGIN, HEADER = 12, 36
 PANEL_W = 500
 WIDTH = MARGIN * 3 + MAP_PX + PANEL_W  # 1024
 HEIGHT = HEADER + MAP_PX + MARGIN * 2  # 548
-FONT = cv2.FONT_HERSHEY_SIMPLEX
+FONT = 0  # cv2.FONT_HERSHEY_SIMPLEX (cv2 loads with the first frame drawn, not with this module)
 SUBGOAL_ROWS = 14  # the subgoal list shows a window of this many around the current one
 
 BG, FLOOR, FLOOR_SEEN = (24, 24, 28), (58, 58, 64), (150, 150, 156)
@@ -64,6 +66,8 @@ def draw_map(floor_all: np.ndarray, frame: StepFrame, path: list[tuple[float, fl
     """The top-down map (RGB, MAP_PX square): floor plan, floor seen, mask, path, objects, target, agent.
 
     The cell layers are painted on the 61 × 61 image and scaled up (nearest), the rest drawn at full size."""
+    import cv2
+
     small = np.empty((GRID_XZ, GRID_XZ, 3), np.uint8)
     small[:] = BG
     small[_cells_small(floor_all)] = FLOOR
@@ -105,6 +109,8 @@ def subgoal_line(sg: IssuedSubgoal, done: bool = True) -> str:
 
 def _text(img: np.ndarray, s: str, xy: tuple[int, int], colour: tuple[int, int, int] = TEXT,
           size: float = 0.42) -> None:
+    import cv2
+
     cv2.putText(img, s, xy, FONT, size, colour, 1, cv2.LINE_AA)
 
 
@@ -144,6 +150,8 @@ def draw_frame(rec: Recording, k: int, path: list[tuple[float, float]]) -> np.nd
 
 def _legend(img: np.ndarray, classes: list[str], x: int, y: int) -> None:
     """Colour swatches of the observed classes, three columns, as many rows as fit."""
+    import cv2
+
     col_w, row_h = PANEL_W // 3, 15
     rows = max((HEIGHT - MARGIN - y) // row_h, 0)
     for i, c in enumerate(classes[:rows * 3]):
@@ -160,6 +168,8 @@ def _end_of(rec: Recording, s: IssuedSubgoal) -> int:
 
 def write_video(rec: Recording, path: Path, fps: int = FPS) -> int:
     """DIR/<task>_<repeat>.mp4, one frame per counted low-level step; returns the number of frames."""
+    import cv2
+
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (WIDTH, HEIGHT))
     if not writer.isOpened():
         raise OSError(f"{path}: cv2.VideoWriter cannot write mp4v here")
@@ -225,22 +235,40 @@ def write_summary(rec: Recording, path: Path) -> list[str]:
 
 @dataclass(frozen=True)
 class VizConfig:
-    """One `alfredmat viz` call: which evaluation setting, which episode, where to write."""
+    """One `alfredmat viz` call: which evaluation setting, which episode, where to write.
+
+    Attributes:
+        out: directory for <task_id>_<repeat_idx>.mp4 and .png.
+        episode: TASK_ID[:REPEAT]: trial id (or task folder/trial id); REPEAT 0 unless given.
+        index: the split's N-th episode (oct21.json order) instead.
+        split: seen | unseen | train (default unseen, or the --eval's split).
+        alfred_root: ALFRED checkout (default: the --eval's).
+        policy: model: a trained run | expert: the demonstration.
+        run: training run directory (policy model).
+        checkpoint: checkpoint file or step directory (default: the run's last).
+        eval_dir: an `alfredmat eval` output directory: its config.toml says policy, run, checkpoint,
+            sample, seed; its episodes.jsonl is checked against.
+        expert_nav: the expert's navigation (see eval --help).
+        sample: sample as `eval --sample` does (seeded).
+        seed: sampling seed.
+        device: where the model runs.
+        fps: video frame rate; one frame per low-level step.
+    """
 
     out: str
     episode: str | None = None
-    index: int | None = None
+    index: int | None = field(default=None, metadata=flag(min=0))
     split: str | None = None
     alfred_root: str | None = None
-    policy: str = "model"
+    policy: Policy = "model"
     run: str | None = None
     checkpoint: str | None = None
-    eval_dir: str | None = None
-    expert_nav: str = "expert"
+    eval_dir: str | None = field(default=None, metadata=flag(decls=("--eval",)))
+    expert_nav: ExpertNav = "expert"
     sample: bool = False
     seed: int = 0
-    device: str = "cpu"
-    fps: int = FPS
+    device: Device = "cpu"
+    fps: int = field(default=FPS, metadata=flag(min=1))
 
 
 def eval_config(cfg: VizConfig):
@@ -273,7 +301,7 @@ def eval_config(cfg: VizConfig):
     ec = EvalConfig(cfg.alfred_root, cfg.split or "unseen", cfg.out, cfg.policy, run=cfg.run,
                     checkpoint=cfg.checkpoint, sample=cfg.sample, seed=cfg.seed, device=cfg.device,
                     expert_nav=cfg.expert_nav)
-    default = Path(cfg.run) / "eval" / ec.split if cfg.run else None
+    default = Path(default_out(cfg.run, ec.split)) if cfg.run else None
     recorded = RunDir(default).identity() if default is not None else None
     if recorded is not None:
         import json

@@ -1,112 +1,83 @@
-"""The command line: the flag tables of train, preprocess and eval agree with their configs, choices agree
-with the jobs, --version, --help keeps its bracketed words, one exit code per kind of error, results on
-stdout and bars on stderr, --json, and grid's checks before anything runs."""
+"""The command line: every config field has an option (or is marked config-only) and a comment, --help
+shows the fields' choices and defaults, --version, --help keeps its bracketed words, one exit code per kind
+of error, results on stdout and bars on stderr, --json, and grid's checks before anything runs."""
 
 from __future__ import annotations
 
-import importlib
 import json
 import re
 import subprocess
 import sys
-import typing
-from dataclasses import MISSING, fields, is_dataclass
+from dataclasses import fields, is_dataclass
 from pathlib import Path
+from typing import get_type_hints
 
 import pytest
 import typer.main
 from typer.testing import CliRunner
 
-from alfredmat import cli
-from alfredmat.cli import TRAIN_FLAGS, app, show_default, split_list
+from alfredmat.bench.config import BenchEvalConfig, BenchPreprocessConfig, BenchTrainConfig, GpuCheckConfig
+from alfredmat.cli import app
+from alfredmat.demo import DemoConfig
+from alfredmat.evaluate.config import EvalConfig
+from alfredmat.evaluate.curve import CurveConfig
+from alfredmat.grid.config import GridCommand
+from alfredmat.preprocess.config import PreprocessConfig
+from alfredmat.synth.config import SynthConfig
 from alfredmat.train.config import TrainConfig
+from alfredmat.util.options import field_docs, flag_of
+from alfredmat.viz import VizConfig
 
-# TrainConfig fields with no flag of their own: set with --config (a run's config.toml layout).
-CONFIG_ONLY = {"bf16", "optim.weight_decay", "optim.beta1", "optim.beta2", "adversarial.eps_num"}
-CONFIG_ONLY_SECTIONS = ("model.", "lm.tiny.")  # the model's shape: set with --config
-FLAGGED_IN_CONFIG_ONLY_SECTIONS = {"model.lm_readout"}  # a recipe choice, not a shape
-NOT_FLAGS = {"out", "config", "resume"}  # train's own options: the run directory, the settings file, resume
-
-
-def _leaves(obj: object, prefix: str = "") -> dict[str, object]:
-    """Every leaf field of a config dataclass (dotted name → default)."""
-    out: dict[str, object] = {}
-    for f in fields(obj):
-        value = getattr(obj, f.name)
-        out.update(_leaves(value, f"{prefix}{f.name}.") if is_dataclass(value) else {prefix + f.name: value})
-    return out
+CONFIGS = {"preprocess": PreprocessConfig, "synth": SynthConfig, "train": TrainConfig, "eval": EvalConfig,
+           "viz": VizConfig, "grid": GridCommand, "curve": CurveConfig, "demo": DemoConfig,
+           "bench preprocess": BenchPreprocessConfig, "bench train": BenchTrainConfig, "bench gpu": GpuCheckConfig,
+           "bench eval": BenchEvalConfig}
 
 
 def _command(name: str):
-    group = typer.main.get_command(app)
-    return group.commands[name]
+    cmd = typer.main.get_command(app)
+    for part in name.split():
+        cmd = cmd.commands[part]
+    return cmd
 
 
-def test_every_train_flag_sets_one_config_field_with_its_default() -> None:
-    defaults = _leaves(TrainConfig())
-    params = {p.name: p for p in _command("train").params}
-    assert set(TRAIN_FLAGS) == set(params) - NOT_FLAGS  # every option is in the table, and only options
-    targets = [field for field, _ in TRAIN_FLAGS.values()]
-    assert len(targets) == len(set(targets))  # exactly one flag per field
-    for name, (field, shown) in TRAIN_FLAGS.items():
-        assert field in defaults, f"--{name} sets {field}, which TrainConfig does not have"
-        p = params[name]
-        decls = "/".join([p.opts[0], *p.secondary_opts])
-        assert shown == show_default(defaults[field], decls), (name, shown, defaults[field])
-        assert p.default is None  # the config's default (or --config's, or the resumed run's) applies
-        assert not shown or shown in p.help, (name, p.help)
-    unflagged = set(defaults) - set(targets) - {"out"}
-    assert unflagged == {f for f in defaults if f in CONFIG_ONLY or f.startswith(CONFIG_ONLY_SECTIONS)
-                         } - FLAGGED_IN_CONFIG_ONLY_SECTIONS
+def _fields(cls: type, prefix: str = "", config_only: bool = False):
+    """(dotted name, option name or None when config-only) of every leaf field, through the sections."""
+    hints = get_type_hints(cls)
+    for f in fields(cls):
+        fl = flag_of(f)
+        off = config_only or fl.config_only
+        if is_dataclass(hints[f.name]):
+            for name, opt in _fields(hints[f.name], f"{prefix}{f.name}.", off):
+                yield name, None if fl.only is not None and name.removeprefix(f"{prefix}{f.name}.") not in fl.only else opt
+        else:
+            yield prefix + f.name, None if off else (fl.name or f.name)
 
 
-def _field_defaults(cls: type) -> dict[str, object]:
-    """Each field of a config dataclass and its default (... for a required one)."""
-    return {f.name: f.default if f.default is not MISSING else
-            f.default_factory() if f.default_factory is not MISSING else ... for f in fields(cls)}
+@pytest.mark.parametrize("command", sorted(CONFIGS))
+def test_every_config_field_has_an_option_or_is_config_only(command) -> None:
+    params = {p.name for p in _command(command).params}
+    missing = [name for name, opt in _fields(CONFIGS[command]) if opt is not None and opt not in params]
+    assert missing == []
 
 
-@pytest.mark.parametrize("command,table,own_defaults,config,config_only,own_options", [
-    ("preprocess", cli.PREPROCESS_FLAGS, {}, "alfredmat.preprocess.run:PreprocessConfig", {"show_progress"},
-     {"as_json"}),
-    ("eval", cli.EVAL_FLAGS, cli.EVAL_OWN_DEFAULTS, "alfredmat.evaluate.job:EvalConfig",
-     {"limits", "perception_profile", "language_profile"},
-     {"progress", "as_json", "subgoals", "workers"}),  # workers: how, not what (the same records)
-])
-def test_every_preprocess_and_eval_flag_sets_its_config_field(command, table, own_defaults, config, config_only,
-                                                              own_options) -> None:
-    """As for train: each option is one field of the command's config, with the field's default, except the
-    command-line defaults the table lists with their reason (eval --policy model: EvalConfig's is expert)."""
-    module, name = config.split(":")
-    defaults = _field_defaults(getattr(importlib.import_module(module), name))
-    params = {p.name: p for p in _command(command).params}
-    assert set(table) == set(params) - own_options  # every option is in the table, and only options
-    assert set(table) == set(defaults) - config_only  # one option per field, config_only set by the job itself
-    differ = set()
-    for opt, default in table.items():
-        p = params[opt]
-        assert p.required == (default is ...) and (default is ... or p.default == default), (opt, p.default)
-        field = defaults[opt]
-        if (split_list(default) if isinstance(field, tuple) else default) != field:
-            differ.add(opt)
-    assert differ == set(own_defaults)
+@pytest.mark.parametrize("command", sorted(CONFIGS))
+def test_every_config_field_has_a_comment(command) -> None:
+    def undocumented(cls: type, prefix: str = "") -> list[str]:
+        hints, docs = get_type_hints(cls), field_docs(cls)
+        out = [prefix + f.name for f in fields(cls) if f.name not in docs]
+        for f in fields(cls):
+            if is_dataclass(hints[f.name]):
+                out += undocumented(hints[f.name], f"{prefix}{f.name}.")
+        return out
+    assert undocumented(CONFIGS[command]) == []
 
 
-def test_choices_are_the_jobs_own() -> None:
-    from alfredmat.adversarial import IMPLS, OPTIMIZERS, STEPS
-    from alfredmat.evaluate.config import POLICIES
-    from alfredmat.model.config import LM_READOUTS
-    from alfredmat.sim.expert import EXPERT_NAV
-
-    def values(alias) -> set[str]:
-        return set(typing.get_args(alias))
-
-    assert values(cli.AdvOptimizer) == set(OPTIMIZERS) and values(cli.AdvImpl) == set(IMPLS)
-    assert values(cli.AdvStep) == set(STEPS) and values(cli.Policy) == set(POLICIES)
-    assert values(cli.ExpertNav) == set(EXPERT_NAV) and values(cli.TrainDevice) == {"auto", "cpu", "cuda"}
-    assert values(cli.LMReadout) == set(LM_READOUTS)
+def test_train_help_shows_the_choices_and_the_configs_defaults() -> None:
+    """train's options default to None (so that --config and --resume apply), yet --help shows the real ones."""
     out = CliRunner().invoke(app, ["train", "--help"], env={"COLUMNS": "250"}).output
     assert "mat|villa|reference|rdrop" in out and "literal|scaled" in out and "auto|cpu|cuda" in out
+    assert "[default: (5e-5)]" in out and "[default: (--lm-trainable)]" in out and "[default: (0.03)]" in out
 
 
 def test_version() -> None:

@@ -12,6 +12,7 @@ import tempfile
 import time
 from typing import Any
 
+from alfredmat.bench.config import BenchEvalConfig
 from alfredmat.evaluate.job import EvalConfig, run
 from alfredmat.evaluate.metrics import headline
 
@@ -46,3 +47,19 @@ def bench_eval(alfred_root: str, split: str = "unseen", expert_nav: str = "exper
             **first,
             **({"profiles": out} if len(out) > 1 else {}),
             "machine": platform.machine(), "python": platform.python_version()}
+
+
+def run_bench(cfg: BenchEvalConfig) -> dict[str, Any]:
+    """`alfredmat bench eval`: the task mode per perception profile (`bench_eval`), or with `cfg.subgoals`
+    the subgoal mode against the task mode (evaluate/subgoals.py, `bench_subgoal_mode`: its result has
+    `subgoal_evaluations`)."""
+    from alfredmat.evaluate.parallel import default_workers
+
+    if cfg.subgoals is not None:
+        from alfredmat.evaluate.subgoals import bench_subgoal_mode
+        from alfredmat.sim.subgoal_eval import parse_subgoals
+
+        return bench_subgoal_mode(cfg.alfred_root, cfg.split, cfg.every, None, cfg.run, cfg.checkpoint,
+                                  parse_subgoals(cfg.subgoals))
+    return bench_eval(cfg.alfred_root, cfg.split, run_dir=cfg.run, perception=cfg.perception, every=cfg.every,
+                      checkpoint=cfg.checkpoint, workers=cfg.workers or default_workers())

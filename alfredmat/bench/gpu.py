@@ -30,12 +30,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from alfredmat.bench.config import DEFAULT_ALFRED_SRC, REPO, GpuCheckConfig  # noqa: F401 (re-exported)
 from alfredmat.util.log import get_logger
 
 log = get_logger(__name__)
-
-REPO = Path(__file__).resolve().parents[1]
-DEFAULT_ALFRED_SRC = REPO.parent / "shared" / "alfred"  # as tests/conftest.py: ../shared/alfred
 
 TRAIN_STEPS = 300  # MAT steps per CUDA run
 COMPARE_STEPS = 30  # first steps compared between CUDA (bf16) and CPU (fp32)
@@ -178,7 +176,8 @@ def plan(work: Path, alfred_src: Path, gpus: int, workers: int = 8) -> list[Step
 
 # --- validation (the dry run) ------------------------------------------------------------------------------
 def parse_cli(app: Any, args: list[str]) -> None:
-    """Parse `alfredmat ARGS` with the CLI's own typer `app`, without running it (ValueError if it refuses).
+    """Parse `alfredmat ARGS` with the CLI's own typer `app` (or its click command), without running it
+    (ValueError if it refuses).
 
     Unknown options, bad choices (the options' callbacks run) and missing required options all fail here. The
     command line hands its app in (`run(cfg, app)`), so this module does not import the CLI that imports it.
@@ -186,7 +185,7 @@ def parse_cli(app: Any, args: list[str]) -> None:
     import typer.main
 
     # typer 0.29 vendors its own click, so the classes are recognised by their methods, not by `import click`.
-    cmd: Any = typer.main.get_command(app)
+    cmd: Any = app if hasattr(app, "make_context") else typer.main.get_command(app)  # a click command, or typer's app
     ctx = cmd.context_class(cmd, info_name="alfredmat")
     args = list(args)
     try:
@@ -471,17 +470,6 @@ def timings(steps: list[Step]) -> dict:
                         out[f"train_step_s_{Path(run).name}"] = round(med, 4)
                         out[f"projected_paper_cell_h_{Path(run).name}"] = round(med * PAPER_CELL_STEPS / 3600, 2)
     return out
-
-
-@dataclass(frozen=True)
-class GpuCheckConfig:
-    """Where the check works, reads the ALFRED data from, writes its summary; dry run or real."""
-
-    out: str
-    work: str = "runs/gpu-check"
-    alfred_src: str = str(DEFAULT_ALFRED_SRC)
-    dry_run: bool = False
-    workers: int = 8
 
 
 def _environment() -> dict:

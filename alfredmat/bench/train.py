@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import statistics
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 
 import numpy as np
 import torch
@@ -22,36 +22,11 @@ from transformers import AutoModel, BertConfig
 
 from alfredmat.adversarial import AdversarialConfig, adversarial_step
 from alfredmat.alfred.vocab import NUM_CLASSES
+from alfredmat.bench.config import BenchTrainConfig  # defined there (torch-free); imported from here too
 from alfredmat.model import Batch, Collator, EpisodeSample, ModelConfig, SubgoalModel
 from alfredmat.model.features import NUM_BEV_CHANNELS, NUM_CELLS, NUM_TYPES
 from alfredmat.train import OptimConfig, make_optimizer
 from alfredmat.util.memory import keep_freed_memory
-
-
-@dataclass(frozen=True)
-class BenchTrainConfig:
-    """Settings of the benchmark.
-
-    Attributes:
-        steps: subgoal steps in the episode.
-        tokens: instruction length in tokens (the model pads to 50).
-        repeats: timed rounds of the clean and fused steps (medians reported; one untimed warm-up each).
-        naive_repeats: repetitions of the (slow) naive variant.
-        alpha: adversarial steps.
-        threads: torch CPU threads (0 = torch's default).
-        seed: seed of the random weights and inputs.
-    """
-
-    steps: int = 10
-    tokens: int = 50
-    repeats: int = 5
-    naive_repeats: int = 2
-    alpha: int = 7
-    threads: int = 0
-    seed: int = 0
-    cpu_episodes: int = 4
-    cpu_steps: int = 7  # subgoal steps per episode: ALFRED train averages 7.3 (the first 630 trajectories)
-    cpu_tokens: int = 16  # task_desc tokens with [CLS]/[SEP]
 
 
 class _IdsTokenizer:

@@ -16,12 +16,13 @@ import io
 import json
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from alfredmat.evaluate.config import EvalConfig
+from alfredmat.evaluate.config import Device, EvalConfig
 from alfredmat.util.io import atomic_write_text
+from alfredmat.util.options import CONFIG_ONLY, flag
 
 CURVE_DIR = "curve"
 SPLITS = ("valid_seen", "valid_unseen")
@@ -35,10 +36,10 @@ class CurveConfig:
     """What `alfredmat curve` evaluates.
 
     Attributes:
-        run: the training run directory.
-        alfred_root: the ALFRED checkout the evaluations score against.
-        fit_episodes: annotations of the training split scored teacher-forced (the first N of its shards).
-        every: evaluate every K-th episode of each validation fold (1 = whole folds).
+        run: training run directory; every checkpoint in RUN/checkpoints/ is evaluated.
+        alfred_root: ALFRED checkout the evaluations score against.
+        fit_episodes: training annotations scored teacher-forced (the fit: the first N of its shards).
+        every: every K-th episode of each validation fold (1 = whole folds).
         workers: evaluation worker processes.
         device: where the model runs.
         train_shards: the training split's shards (default: the run's own, from its config.toml).
@@ -46,11 +47,11 @@ class CurveConfig:
 
     run: str
     alfred_root: str
-    fit_episodes: int = 2000
-    every: int = 1
-    workers: int = 1
-    device: str = "cpu"
-    train_shards: str | None = None
+    fit_episodes: int = field(default=2000, metadata=flag(min=0))
+    every: int = field(default=1, metadata=flag(min=1))
+    workers: int = field(default=1, metadata=flag(min=1))
+    device: Device = "cpu"
+    train_shards: str | None = field(default=None, metadata=CONFIG_ONLY)
 
     def __post_init__(self) -> None:
         if self.fit_episodes < 0 or self.every < 1 or self.workers < 1:

@@ -21,6 +21,7 @@ from alfredmat.alfred.detector import NoisyDetector, episode_seed
 from alfredmat.alfred.inventory import Inventory, inventory_for
 from alfredmat.alfred.splits import AlfredRoot, Episode
 from alfredmat.alfred.trajectory import TrajectoryError
+from alfredmat.evaluate.config import SUBGOALS_SUBDIR
 from alfredmat.evaluate.inputs import resolve_inputs, shards_inventory
 from alfredmat.evaluate.job import (
     EvalConfig,
@@ -40,7 +41,7 @@ from alfredmat.util.log import get_logger
 log = get_logger(__name__)
 
 RESULTS_FILE = "subgoal_results.json"
-SUBDIR = "subgoals"  # under a run's eval/<split>/
+SUBDIR = SUBGOALS_SUBDIR  # under a run's eval/<split>/
 
 
 def identity(cfg: EvalConfig, subgoals: tuple[str, ...]) -> dict[str, Any]:

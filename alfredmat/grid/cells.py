@@ -1,24 +1,23 @@
-"""A grid's cells: presets, specs, the cell type, and everything about a cell's directory.
+"""A grid's cells: presets, specs, the grid `alfredmat grid`'s options describe (`grid_config`), and
+everything about a cell's directory (the cell type and the settings are in grid/config.py).
 
 `cell_dir` is the one place that says where a cell lives (GRID/cells/<name>/); the commands, the evaluations'
 result files and the state of a cell are read from there by both launchers (grid/local.py, grid/scheduler.py).
 """
 
-
 from __future__ import annotations
 
 import itertools
 import json
+import shlex
 import tomllib
-from dataclasses import dataclass, field
 from pathlib import Path
 
-from alfredmat.alfred.language_profiles import language_dir_name, load_language_profile
-from alfredmat.alfred.perception import eval_dir_name, load_profile
-from alfredmat.condition import Condition, parse_perturb
+from alfredmat.alfred.language_profiles import load_language_profile
+from alfredmat.condition import parse_perturb
+from alfredmat.evaluate.config import default_out
 from alfredmat.evaluate.subgoals import RESULTS_FILE as SUBGOAL_RESULTS
-from alfredmat.evaluate.subgoals import SUBDIR as SUBGOAL_DIR
-from alfredmat.sim.subgoal_eval import parse_subgoals
+from alfredmat.grid.config import CellSpec, GridCommand, GridConfig
 
 PRESETS: dict[str, list[dict]] = {
     # Table 3: the HLSM baseline, full MAT, (i) the VILLA update, (ii) one perturbation dropped, and the
@@ -39,85 +38,11 @@ PRESETS: dict[str, list[dict]] = {
         {"perturb": "l,g,s", "alpha": 7, "optimizer": "mat", "epsilon_ratio": r} for r in (0.01, 0.03, 0.1, 0.3, 1.0)],
 }
 EVAL_SPLITS = ("valid_seen", "valid_unseen")
-STEPS = ("literal", "scaled")  # MAT's step: the paper's unit step (default), or η × the unit direction
-
-
-@dataclass(frozen=True)
-class CellSpec:
-    """One grid cell: a condition (perturbation set, α, optimiser, step, ε ratio) and a seed."""
-
-    condition: Condition
-    seed: int
-
-    @property
-    def name(self) -> str:
-        """Directory name: readable and unique within a grid."""
-        return f"{self.condition.name}-s{self.seed}"
-
-    def __setstate__(self, state: dict) -> None:
-        """A cell pickled by an alfredmat before the Condition (a queued submitit job's) loads as it was."""
-        if "condition" not in state:
-            state = dict(state)
-            seed = state.pop("seed")
-            state = {"condition": Condition(**state), "seed": seed}
-        self.__dict__.update(state)
 
 
 def cell_dir(grid_out: str | Path, spec: CellSpec) -> Path:
     """The cell's run directory: GRID/cells/<cell name>/."""
     return Path(grid_out) / "cells" / spec.name
-
-
-@dataclass
-class GridConfig:
-    """Options of `alfredmat grid`."""
-
-    out: str
-    shards: str  # a preprocess output (with train/) or the training split directory itself
-    alfred_root: str
-    cells: list[dict] = field(default_factory=list)  # perturb/alpha/optimizer combinations
-    seeds: tuple[int, ...] = (0,)
-    jobs: int = 1
-    train_args: tuple[str, ...] = ()
-    eval_args: tuple[str, ...] = ()
-    dry_run: bool = False
-    show_table: bool = True
-    steps: tuple[str, ...] = ("literal",)  # crossed with every cell (`--step literal,scaled`)
-    # perception profiles every cell is evaluated under (`--eval-perception oracle,low,medium,high`): no retraining
-    eval_perception: tuple[str, ...] = ("oracle",)
-    # ALFRED's subgoal evaluation of every cell (`--eval-subgoals all`), after the task evaluations
-    eval_subgoals: str | None = None
-    # language profiles every cell is evaluated under (`--eval-language original,paraphrase,...`), with the
-    # oracle's perception; the original's evaluations are the perception profiles' own
-    eval_language: tuple[str, ...] = ("original",)
-
-    def __post_init__(self) -> None:
-        if self.eval_subgoals is not None:
-            parse_subgoals(self.eval_subgoals)  # a bad name fails here, before any cell runs
-        if not self.eval_language:
-            raise ValueError("eval_language: give at least one language profile")
-        for p in self.eval_language:
-            load_language_profile(p)  # a bad profile fails here, before any cell runs
-        if not self.eval_perception:
-            raise ValueError("eval_perception: give at least one perception profile")
-        for p in self.eval_perception:
-            load_profile(p)  # a bad profile fails here, before any cell runs
-        if self.jobs < 1:
-            raise ValueError(f"jobs: must be at least 1, got {self.jobs}")
-        if not self.cells:
-            raise ValueError("the grid has no cells: give --preset, --spec or --perturb/--alpha")
-        bad = [s for s in self.steps if s not in STEPS]
-        if bad or not self.steps:
-            raise ValueError(f"step: expected some of {', '.join(STEPS)}, got {', '.join(self.steps) or 'none'}")
-
-    def specs(self) -> list[CellSpec]:
-        """Every cell, seeds innermost; duplicates removed (the baseline ignores α, optimiser and step)."""
-        out: dict[str, CellSpec] = {}
-        for c, step, seed in itertools.product(self.cells, self.steps, self.seeds):
-            cond = Condition(c["perturb"], int(c["alpha"]), c["optimizer"], step, float(c.get("epsilon_ratio", 0.0)))
-            spec = CellSpec(cond, seed)
-            out.setdefault(spec.name, spec)
-        return list(out.values())
 
 
 def integers(values: tuple[str, ...] | list, what: str) -> tuple[int, ...]:
@@ -137,7 +62,7 @@ def check_cells(cfg: GridConfig) -> None:
     """Check every cell as `train` will read it (its AdversarialConfig: perturbation set, α, optimiser,
     step, ε ratio) before anything runs or is written, so that a typo is one error naming the cell, not a
     grid of failed cells. (`run_grid` itself runs what it is given: a cell that fails is recorded.)"""
-    from alfredmat.adversarial import DEFAULT_EPSILON_RATIO, AdversarialConfig
+    from alfredmat.adversarial_config import DEFAULT_EPSILON_RATIO, AdversarialConfig
 
     for c in cfg.cells:
         try:
@@ -177,6 +102,29 @@ def read_spec(path: str) -> dict:
             "eval_args": tuple(str(a) for a in raw.get("eval", {}).get("args", []))}
 
 
+def grid_config(cmd: GridCommand) -> GridConfig:
+    """The grid `alfredmat grid`'s options describe: the spec's cells, then the preset's, then the axes'
+    (--perturb × --alpha × --adv-optimizer); a spec's seeds, steps and profiles replace the options', its
+    train and eval args come before theirs. A ValueError for anything unusable, before anything runs."""
+    if any(not p.strip() for p in cmd.perturb):
+        raise ValueError("--perturb '': empty; give any of l, g, s (e.g. l,g,s), or none for no perturbation")
+    extra = read_spec(cmd.spec) if cmd.spec else {}
+    cells = list(extra.get("cells", []))
+    if cmd.preset:
+        if cmd.preset not in PRESETS:
+            raise ValueError(f"unknown preset {cmd.preset!r} (choose from {', '.join(PRESETS)})")
+        cells += PRESETS[cmd.preset]
+    if cmd.perturb:
+        cells += cells_from_axes(list(cmd.perturb), list(integers(cmd.alpha, "--alpha")), list(cmd.adv_optimizer))
+    return GridConfig(cmd.out, cmd.shards, cmd.alfred_root, cells, extra.get("seeds") or integers(cmd.seeds, "--seeds"),
+                      cmd.jobs, tuple(extra.get("train_args", ())) + tuple(shlex.split(cmd.train_args)),
+                      tuple(extra.get("eval_args", ())) + tuple(shlex.split(cmd.eval_args)), cmd.dry_run,
+                      steps=extra.get("steps") or cmd.step,
+                      eval_perception=extra.get("eval_perception") or cmd.eval_perception,
+                      eval_subgoals=extra.get("eval_subgoals") or cmd.eval_subgoals,
+                      eval_language=extra.get("eval_language") or cmd.eval_language)
+
+
 def cell_commands(cfg: GridConfig, spec: CellSpec, resume: bool) -> list[list[str]]:
     """The cell's command lines: train (or resume), then one eval per split."""
     run = str(cell_dir(cfg.out, spec))
@@ -209,10 +157,10 @@ def eval_results(cfg: GridConfig, spec: CellSpec) -> list[Path]:
     """The results.json of each of the cell's evaluations, in `cell_commands` order (profile, then split):
     RUN/eval/<split> for the oracle, RUN/eval-<profile>/<split> for the others."""
     run = cell_dir(cfg.out, spec)
-    out = [run / language_dir_name(eval_dir_name(load_profile(p)), load_language_profile(lang)) / s / "results.json"
-           for p, lang in eval_profiles(cfg) for s in EVAL_SPLITS]
+    out = [Path(default_out(run, s, "model", p, lang)) / "results.json" for p, lang in eval_profiles(cfg)
+           for s in EVAL_SPLITS]
     if cfg.eval_subgoals is not None:
-        out += [run / "eval" / s / SUBGOAL_DIR / SUBGOAL_RESULTS for s in EVAL_SPLITS]
+        out += [Path(default_out(run, s, subgoals=True)) / SUBGOAL_RESULTS for s in EVAL_SPLITS]
     return out
 
 

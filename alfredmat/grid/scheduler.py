@@ -30,6 +30,7 @@ from submitit.core.job_environment import JobEnvironment
 from submitit.core.utils import DelayedSubmission, JobPaths
 
 from alfredmat.grid.cells import CellSpec, GridConfig, cell_commands, cell_dir, cell_state
+from alfredmat.grid.config import SubmititConfig, parse_slurm_options  # noqa: F401 (defined there, torch-free)
 from alfredmat.grid.local import record_invocation, run_cell
 from alfredmat.grid.table import LiveTable
 from alfredmat.util.io import atomic_write_text
@@ -39,65 +40,10 @@ log = get_logger(__name__)
 NO_SBATCH = ("no `sbatch` on this machine's PATH: a SLURM submission cannot work here (submit from the "
              "cluster's login node, or use --cluster local)")
 
-CLUSTERS = ("slurm", "local")
 MAX_TIMEOUTS = 20  # time-limit requeues per cell: enough for a 126k-step cell in 24 h slices
 UNKNOWN_GRACE_S = 600  # sacct may not list a job for a while after sbatch; past that it is shown as unknown
 _QUEUED = {"PENDING", "REQUEUED", "REQUEUE_FED", "REQUEUE_HOLD", "CONFIGURING", "SUSPENDED", "RESIZING"}
 _RUNNING = {"RUNNING", "COMPLETING", "STAGE_OUT", "SIGNALING"}
-
-
-@dataclass(frozen=True)
-class SubmititConfig:
-    """Where and how the cell jobs run (`alfredmat grid --launcher submitit`)."""
-
-    cluster: str = "slurm"
-    partition: str | None = None
-    gpus_per_cell: int = 1
-    cpus_per_cell: int = 8
-    mem_gb: float = 32.0
-    timeout_min: int = 24 * 60
-    array_parallelism: int = 64
-    slurm_options: tuple[tuple[str, str], ...] = ()  # extra `slurm_*` parameters / sbatch flags
-    wait: bool = False  # block until every job has ended (tests, `--cluster local`)
-    poll_s: float | None = None  # between state checks with `wait` (default 1 s local, 60 s on SLURM)
-
-    def __post_init__(self) -> None:
-        if self.cluster not in CLUSTERS:
-            raise ValueError(f"cluster: expected one of {', '.join(CLUSTERS)}, got {self.cluster!r}")
-        for name in ("gpus_per_cell", "cpus_per_cell", "mem_gb", "timeout_min", "array_parallelism"):
-            low = 0 if name == "gpus_per_cell" else 1
-            if getattr(self, name) < low:
-                raise ValueError(f"{name.replace('_', '-')}: must be at least {low}, got {getattr(self, name)}")
-
-    def parameters(self) -> dict:
-        """`AutoExecutor.update_parameters` keywords: shared ones, then `slurm_*` ones."""
-        params: dict = {"name": "alfredmat-grid", "timeout_min": self.timeout_min, "gpus_per_node": self.gpus_per_cell,
-                        "cpus_per_task": self.cpus_per_cell, "mem_gb": float(self.mem_gb), "tasks_per_node": 1,
-                        "nodes": 1, "slurm_array_parallelism": self.array_parallelism}
-        if self.partition:
-            params["slurm_partition"] = self.partition
-        known = submitit.SlurmExecutor._valid_parameters()
-        extra: dict[str, str] = {}
-        for key, value in self.slurm_options:
-            name = key.replace("-", "_")
-            if name in known:
-                params[f"slurm_{name}"] = int(value) if value.isdigit() else value
-            else:  # not a submitit parameter: written as `#SBATCH --key=value`
-                extra[key] = value
-        if extra:
-            params["slurm_additional_parameters"] = extra
-        return params
-
-
-def parse_slurm_options(items: list[str]) -> tuple[tuple[str, str], ...]:
-    """['qos=high', 'constraint=a100'] → (('qos', 'high'), ('constraint', 'a100'))."""
-    out = []
-    for item in items:
-        key, eq, value = item.partition("=")
-        if not eq or not key.strip():
-            raise ValueError(f"slurm-option: expected KEY=VALUE, got {item!r}")
-        out.append((key.strip().removeprefix("--"), value.strip()))
-    return tuple(out)
 
 
 class CellJob(submitit.helpers.Checkpointable):

@@ -1,10 +1,10 @@
-"""The HLSM subgoal model: encoders, heads, shard Dataset and collation (no file formats of runs here)."""
+"""The HLSM subgoal model: encoders, heads, shard Dataset and collation (no file formats of runs here).
+
+The names below load on first use (`alfredmat.util.lazy`): `alfredmat.model.config` is torch-free and is
+read by the command line without the model."""
 
 from alfredmat.condition import MODALITIES
-from alfredmat.model.config import ModelConfig
-from alfredmat.model.data import Batch, Collator, EpisodeDataset, EpisodeSample, build_episode
-from alfredmat.model.shards import ShardError, SplitData, load_split
-from alfredmat.model.subgoal import LossTerms, Outputs, SubgoalModel, task_loss
+from alfredmat.util.lazy import lazy_names
 
 __all__ = [
            "MODALITIES",
@@ -22,3 +22,14 @@ __all__ = [
            "load_split",
            "task_loss",
 ]
+__getattr__ = lazy_names(__name__, {
+    "config": ("ModelConfig",),
+    "data": ("Batch", "Collator", "EpisodeDataset", "EpisodeSample", "build_episode"),
+    "shards": ("ShardError", "SplitData", "load_split"),
+    "subgoal": ("LossTerms", "Outputs", "SubgoalModel", "task_loss"),
+})
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
+

@@ -1,13 +1,17 @@
-"""Shape settings of the subgoal model (everything but the language model, which has its own config)."""
+"""Shape settings of the subgoal model (`ModelConfig`) and of the `--lm tiny` language model
+(`TinyLMConfig`); torch-free, so that the command line and the run directories' readers load them without
+the model."""
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Literal, get_args
 
 from alfredmat.alfred.vocab import NUM_CLASSES
 from alfredmat.model.features import NUM_BEV_CHANNELS, NUM_TYPES
 
-LM_READOUTS = ("cls", "mean")
+LMReadout = Literal["cls", "mean"]
+LM_READOUTS: tuple[str, ...] = get_args(LMReadout)
 
 
 @dataclass(frozen=True)
@@ -20,16 +24,17 @@ class ModelConfig:
         num_classes: argument classes, index 0 = none.
         history_layers / history_heads / history_ff: the subgoal-history transformer.
         dropout: dropout of the history transformer.
-        unet_channels: LingUNet width on the way down; unet_up_channels on the way up.
+        unet_channels: LingUNet width on the way down.
+        unet_up_channels: LingUNet width on the way up.
         unet_lang_channels: output channels of the language-conditioned 1×1 kernels (HLSM: 32 → 16).
         unet_dropout: LingUNet dropout on its input and bottleneck (HLSM: 0.5; language-independent, so
             adversarial passes of the fused implementation share the masks).
         bev_channels: mask-head input channels (affordances, past masks, proposal).
         max_text_len: instruction length in tokens after truncation.
         lm_frozen: keep the language model fixed and cache its instruction vectors.
-        lm_readout: which vector of the LM's last layer is the instruction: cls (HLSM: the first token's)
-            or mean (the mean over the instruction's tokens, padding excluded: all-MiniLM-L6-v2 was
-            trained to be read this way).
+        lm_readout: the instruction vector, read from the LM's last layer: cls (HLSM: the first token's) |
+            mean (over the instruction's tokens, padding excluded: all-MiniLM-L6-v2 was trained to be read
+            this way).
     """
 
     hidden: int = 128
@@ -46,7 +51,7 @@ class ModelConfig:
     bev_channels: int = NUM_BEV_CHANNELS
     max_text_len: int = 50
     lm_frozen: bool = False
-    lm_readout: str = "cls"
+    lm_readout: LMReadout = "cls"
 
     def __post_init__(self) -> None:
         for name in ("hidden", "history_layers", "history_heads", "unet_channels", "unet_up_channels",
@@ -72,3 +77,26 @@ class ModelConfig:
         if unknown:
             raise ValueError(f"unknown ModelConfig keys: {sorted(unknown)}")
         return cls(**data)
+
+
+@dataclass(frozen=True)
+class TinyLMConfig:
+    """Size of the `--lm tiny` BERT and its tokenizer (alfredmat/model/language.py builds it).
+
+    Attributes:
+        vocab_size: WordPiece vocabulary size, learnt from the training instructions.
+        hidden: hidden width.
+        layers: transformer layers.
+        heads: attention heads.
+        intermediate: feed-forward width.
+        max_positions: longest input in tokens.
+        dropout: dropout of the BERT layers.
+    """
+
+    vocab_size: int = 2000
+    hidden: int = 128
+    layers: int = 2
+    heads: int = 2
+    intermediate: int = 256
+    max_positions: int = 64
+    dropout: float = 0.1

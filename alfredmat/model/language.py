@@ -12,31 +12,20 @@ from __future__ import annotations
 import json
 from collections import Counter
 from collections.abc import Iterable
-from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 from torch import nn
 from transformers import AutoConfig, AutoModel, AutoTokenizer, BertConfig, PreTrainedTokenizerFast
 
+from alfredmat.model.config import TinyLMConfig  # defined there (torch-free); imported from here too
+
+TINY_DEFAULT = TinyLMConfig()
 SPECIAL_TOKENS = ("[PAD]", "[UNK]", "[CLS]", "[SEP]", "[MASK]")
 
 
 class LanguageModelError(ValueError):
     """The requested language model is not available offline."""
-
-
-@dataclass(frozen=True)
-class TinyLMConfig:
-    """Size of the `--lm tiny` BERT and its tokenizer."""
-
-    vocab_size: int = 2000
-    hidden: int = 128
-    layers: int = 2
-    heads: int = 2
-    intermediate: int = 256
-    max_positions: int = 64
-    dropout: float = 0.1
 
 
 def train_wordpiece(texts: Iterable[str], vocab_size: int) -> PreTrainedTokenizerFast:
@@ -71,7 +60,7 @@ def _wrap(tok) -> PreTrainedTokenizerFast:
                                    sep_token="[SEP]", mask_token="[MASK]")
 
 
-def build_tiny_lm(texts: Iterable[str], cfg: TinyLMConfig = TinyLMConfig()) -> tuple[nn.Module, PreTrainedTokenizerFast]:
+def build_tiny_lm(texts: Iterable[str], cfg: TinyLMConfig = TINY_DEFAULT) -> tuple[nn.Module, PreTrainedTokenizerFast]:
     """Small random BERT + WordPiece tokenizer trained on the instructions."""
     tokenizer = train_wordpiece(texts, cfg.vocab_size)
     config = BertConfig(vocab_size=len(tokenizer), hidden_size=cfg.hidden, num_hidden_layers=cfg.layers,
@@ -120,7 +109,7 @@ def load_minilm() -> tuple[nn.Module, PreTrainedTokenizerFast]:
     return load_pretrained(path)
 
 
-def resolve_language_model(spec: str, texts: Iterable[str], tiny: TinyLMConfig = TinyLMConfig()
+def resolve_language_model(spec: str, texts: Iterable[str], tiny: TinyLMConfig = TINY_DEFAULT
                            ) -> tuple[nn.Module, PreTrainedTokenizerFast]:
     """`tiny` → build_tiny_lm(texts); `minilm` → load_minilm(); anything else → load_pretrained(spec)."""
     if spec == "tiny":

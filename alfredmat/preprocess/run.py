@@ -11,9 +11,8 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
-import os
 from collections.abc import Iterable, Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -22,9 +21,9 @@ import pyarrow.parquet as pq
 
 from alfredmat.alfred.inventory import INVENTORY_FILE, Inventory, inventory_for
 from alfredmat.alfred.layout import load_layout
-from alfredmat.alfred.perception import PerceptionProfile, load_profile
-from alfredmat.alfred.splits import SPLIT_ALIASES, SPLITS, AlfredRoot, group_by_task
+from alfredmat.alfred.splits import AlfredRoot, group_by_task
 from alfredmat.alfred.trajectory import TrajectoryError
+from alfredmat.preprocess.config import PreprocessConfig  # defined there (torch-free); imported from here too
 from alfredmat.preprocess.manifest import Manifest
 from alfredmat.preprocess.schema import SCHEMAS, TABLES, shard_name
 from alfredmat.preprocess.worker import TaskJob, TaskResult, process_task
@@ -35,47 +34,6 @@ from alfredmat.util.progress import progress_bar
 log = get_logger(__name__)
 
 CHUNK_DIR = ".chunks"
-
-
-@dataclass
-class PreprocessConfig:
-    """Options of `alfredmat preprocess`."""
-
-    alfred_root: str
-    out: str
-    splits: tuple[str, ...] = ("train", "valid_seen", "valid_unseen")
-    workers: int = field(default_factory=lambda: max(1, os.cpu_count() or 1))
-    strict: bool = False
-    chunk_size: int = 256
-    show_progress: bool = True
-    inventory: str | None = None  # a static-object inventory file; default: built from the root (cached)
-    perception: str = "oracle"  # the maps' perception profile (alfred/perception.py); the targets stay the expert's
-    perception_seed: int = 0
-
-    def __post_init__(self) -> None:
-        self.profile = load_profile(self.perception)
-        self.splits = tuple(SPLIT_ALIASES.get(s, s) for s in self.splits)
-        bad = [s for s in self.splits if s not in SPLITS]
-        if bad:
-            raise ValueError(f"splits: unknown split {bad[0]!r} (choose from {', '.join(SPLITS)})")
-        if self.workers < 1:
-            raise ValueError(f"workers: must be at least 1, got {self.workers}")
-        if self.chunk_size < 1:
-            raise ValueError(f"chunk_size: must be at least 1, got {self.chunk_size}")
-
-    @property
-    def noisy(self) -> PerceptionProfile | None:
-        """The maps' perception profile when it is not the oracle."""
-        return None if self.profile.is_oracle else self.profile
-
-    def perception_record(self) -> dict | None:
-        """What the manifest and chunk records say of the maps' perception (None: the oracle, recorded
-        nowhere, so that oracle shards are those of shard format 2.0 byte for byte)."""
-        p = self.noisy
-        if p is None:
-            return None
-        return {"profile": p.name, "params": p.params(), "seed": self.perception_seed,
-                "noise_episode": "repeat_idx 0 (one map sequence per trajectory)"}
 
 
 @dataclass

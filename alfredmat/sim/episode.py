@@ -32,11 +32,20 @@ NOTHING_THERE = "no object "
 
 @dataclass(frozen=True)
 class Limits:
-    """Episode bounds (ALFRED's 1000 steps and 10 failures) and the exploration budget."""
+    """Episode bounds (ALFRED's 1000 steps and 10 failures) and the exploration budget.
+
+    Attributes:
+        max_steps: low-level steps before the episode ends (ALFRED: 1000).
+        max_failures: failed actions before the episode ends (ALFRED: 10).
+        max_subgoals: stop after this many subgoals (partial-plan states); None: no limit.
+        explore_waypoints: waypoints the bounded exploration visits (spinning at each) while a subgoal's
+            object class has not been seen.
+        explore_steps: low-level steps one such exploration may take.
+    """
 
     max_steps: int = 1000
     max_failures: int = 10
-    max_subgoals: int | None = None  # stop after this many subgoals (partial-plan states)
+    max_subgoals: int | None = None
     explore_waypoints: int = 6
     explore_steps: int = 200
 

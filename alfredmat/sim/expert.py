@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, get_args
 
 from alfredmat.alfred.geometry import dead_reckon
 from alfredmat.alfred.scene import resolve_id
@@ -20,7 +20,8 @@ from alfredmat.alfred.trajectory import Trajectory, parse_object_id
 from alfredmat.alfred.vocab import INTERACTIONS
 from alfredmat.sim.policy import STOP_SUBGOAL, EpisodeContext, Observation, Subgoal
 
-EXPERT_NAV = ("expert", "computed", "replay")
+ExpertNav = Literal["expert", "computed", "replay"]
+EXPERT_NAV: tuple[str, ...] = get_args(ExpertNav)
 
 
 def expert_subgoals(traj: Trajectory, nav: str = "expert", objects: Mapping[str, Any] | None = None) -> list[Subgoal]:

@@ -5,6 +5,7 @@ navigation (lattice paths), views (camera checks, masks), expert (subgoals → l
 (task sampling and scripts), language (instructions), writer (files, `run`).
 """
 
-from alfredmat.synth.writer import SynthConfig, run
+from alfredmat.util.lazy import lazy_names
 
 __all__ = ["SynthConfig", "run"]
+__getattr__ = lazy_names(__name__, {"config": ("SynthConfig",), "writer": ("run",)})  # config: no numpy

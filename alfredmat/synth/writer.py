@@ -10,13 +10,14 @@ import json
 import shutil
 import time
 from collections import Counter
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from alfredmat.alfred.vocab import PICKUPABLE, TASK_TYPES
+from alfredmat.synth.config import SynthConfig  # defined there (torch-free); imported from here too
 from alfredmat.synth.language import annotations
 from alfredmat.synth.rooms import Room, generate_room
 from alfredmat.synth.spec import AGENT_Y, KINDS
@@ -25,20 +26,6 @@ from alfredmat.synth.world import PlanError
 
 MARKER = "synth.json"
 SPLITS = ("train", "valid_seen", "valid_unseen")
-
-
-@dataclass(frozen=True)
-class SynthConfig:
-    """Options of `alfredmat synth`."""
-
-    out: Path
-    scenes: int = 8
-    episodes_per_scene: int = 6
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if self.scenes < 1 or self.episodes_per_scene < 1:
-            raise ValueError("--scenes and --episodes-per-scene must be at least 1")
 
 
 def scene_plan(cfg: SynthConfig) -> list[tuple[int, int, bool]]:
