@@ -24,7 +24,7 @@ from alfredmat.preprocess.config import PreprocessConfig
 from alfredmat.synth.config import SynthConfig
 from alfredmat.train.config import TrainConfig
 from alfredmat.util.log import get_logger
-from alfredmat.viz import VizConfig
+from alfredmat.viz_config import VizConfig
 
 log = get_logger(__name__)
 

@@ -21,11 +21,12 @@ from __future__ import annotations
 import functools
 import inspect
 import re
+import sys
 from collections.abc import Callable
 from dataclasses import MISSING, Field, dataclass, fields, is_dataclass, replace
 from pathlib import Path
 from types import UnionType
-from typing import Any, Union, get_args, get_origin, get_type_hints
+from typing import Any, Union, get_args, get_origin
 
 import typer
 
@@ -124,21 +125,27 @@ def _option(f: Field, t: Any, doc: str, unset_is_none: bool) -> Option:
     return Option(f.name, fl.name or f.name, annotation, typer.Option(own, *decls, **kwargs))
 
 
+def field_type(cls: type, f: Field) -> Any:
+    """A field's type, its annotation evaluated in the class's module (only for the fields with options: a
+    config-only field may name a type its module imports for type checkers alone, to stay light)."""
+    return eval(f.type, vars(sys.modules[cls.__module__])) if isinstance(f.type, str) else f.type
+
+
 def options(cls: type, unset_is_none: bool = False) -> list[Option]:
     """The options of a config dataclass and its sections, in field order. `unset_is_none`: every option
     defaults to None (an option not given sets nothing), its help showing the field's default."""
-    hints = get_type_hints(cls)
     docs = field_docs(cls)
     out: list[Option] = []
     for f in fields(cls):
         fl = flag_of(f)
         if fl.config_only or not f.init:
             continue
-        if is_dataclass(hints[f.name]):
-            sub = options(hints[f.name], unset_is_none)
+        t = field_type(cls, f)
+        if is_dataclass(t):
+            sub = options(t, unset_is_none)
             out += [replace(o, path=f"{f.name}.{o.path}") for o in sub if fl.only is None or o.path in fl.only]
         else:
-            out.append(_option(f, hints[f.name], docs.get(f.name, ""), unset_is_none))
+            out.append(_option(f, t, docs.get(f.name, ""), unset_is_none))
     return out
 
 

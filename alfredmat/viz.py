@@ -11,7 +11,7 @@ from __future__ import annotations
 import colorsys
 import textwrap
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -19,12 +19,10 @@ import numpy as np
 
 from alfredmat.alfred.geometry import GRID_XZ
 from alfredmat.alfred.vocab import CLASS_INDEX
-from alfredmat.evaluate.config import Device, Policy, default_out
-from alfredmat.sim.expert import ExpertNav
+from alfredmat.evaluate.config import default_out
 from alfredmat.sim.recording import IssuedSubgoal, Recording, StepFrame
-from alfredmat.util.options import flag
+from alfredmat.viz_config import FPS, VizConfig  # defined there (no numpy, no cv2); imported from here too
 
-FPS = 4  # frames per second of the video: one frame per counted low-level step
 SCALE = 8  # pixels per map cell: the 61 × 61 map is 488 px square
 MAP_PX = GRID_XZ * SCALE
 MARGIN, HEADER = 12, 36
@@ -231,44 +229,6 @@ def write_summary(rec: Recording, path: Path) -> list[str]:
     fig.savefig(path)
     plt.close(fig)
     return lines
-
-
-@dataclass(frozen=True)
-class VizConfig:
-    """One `alfredmat viz` call: which evaluation setting, which episode, where to write.
-
-    Attributes:
-        out: directory for <task_id>_<repeat_idx>.mp4 and .png.
-        episode: TASK_ID[:REPEAT]: trial id (or task folder/trial id); REPEAT 0 unless given.
-        index: the split's N-th episode (oct21.json order) instead.
-        split: seen | unseen | train (default unseen, or the --eval's split).
-        alfred_root: ALFRED checkout (default: the --eval's).
-        policy: model: a trained run | expert: the demonstration.
-        run: training run directory (policy model).
-        checkpoint: checkpoint file or step directory (default: the run's last).
-        eval_dir: an `alfredmat eval` output directory: its config.toml says policy, run, checkpoint,
-            sample, seed; its episodes.jsonl is checked against.
-        expert_nav: the expert's navigation (see eval --help).
-        sample: sample as `eval --sample` does (seeded).
-        seed: sampling seed.
-        device: where the model runs.
-        fps: video frame rate; one frame per low-level step.
-    """
-
-    out: str
-    episode: str | None = None
-    index: int | None = field(default=None, metadata=flag(min=0))
-    split: str | None = None
-    alfred_root: str | None = None
-    policy: Policy = "model"
-    run: str | None = None
-    checkpoint: str | None = None
-    eval_dir: str | None = field(default=None, metadata=flag(decls=("--eval",)))
-    expert_nav: ExpertNav = "expert"
-    sample: bool = False
-    seed: int = 0
-    device: Device = "cpu"
-    fps: int = field(default=FPS, metadata=flag(min=1))
 
 
 def eval_config(cfg: VizConfig):

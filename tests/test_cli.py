@@ -10,7 +10,6 @@ import subprocess
 import sys
 from dataclasses import fields, is_dataclass
 from pathlib import Path
-from typing import get_type_hints
 
 import pytest
 import typer.main
@@ -18,6 +17,7 @@ from typer.testing import CliRunner
 
 from alfredmat.bench.config import BenchEvalConfig, BenchPreprocessConfig, BenchTrainConfig, GpuCheckConfig
 from alfredmat.cli import app
+from alfredmat.cli_options import field_type
 from alfredmat.demo import DemoConfig
 from alfredmat.evaluate.config import EvalConfig
 from alfredmat.evaluate.curve import CurveConfig
@@ -26,7 +26,7 @@ from alfredmat.preprocess.config import PreprocessConfig
 from alfredmat.synth.config import SynthConfig
 from alfredmat.train.config import TrainConfig
 from alfredmat.util.options import field_docs, flag_of
-from alfredmat.viz import VizConfig
+from alfredmat.viz_config import VizConfig
 
 CONFIGS = {"preprocess": PreprocessConfig, "synth": SynthConfig, "train": TrainConfig, "eval": EvalConfig,
            "viz": VizConfig, "grid": GridCommand, "curve": CurveConfig, "demo": DemoConfig,
@@ -43,12 +43,12 @@ def _command(name: str):
 
 def _fields(cls: type, prefix: str = "", config_only: bool = False):
     """(dotted name, option name or None when config-only) of every leaf field, through the sections."""
-    hints = get_type_hints(cls)
     for f in fields(cls):
         fl = flag_of(f)
         off = config_only or fl.config_only
-        if is_dataclass(hints[f.name]):
-            for name, opt in _fields(hints[f.name], f"{prefix}{f.name}.", off):
+        t = None if off else field_type(cls, f)  # a config-only field's type may be for type checkers only
+        if is_dataclass(t):
+            for name, opt in _fields(t, f"{prefix}{f.name}.", off):
                 yield name, None if fl.only is not None and name.removeprefix(f"{prefix}{f.name}.") not in fl.only else opt
         else:
             yield prefix + f.name, None if off else (fl.name or f.name)
@@ -64,11 +64,15 @@ def test_every_config_field_has_an_option_or_is_config_only(command) -> None:
 @pytest.mark.parametrize("command", sorted(CONFIGS))
 def test_every_config_field_has_a_comment(command) -> None:
     def undocumented(cls: type, prefix: str = "") -> list[str]:
-        hints, docs = get_type_hints(cls), field_docs(cls)
+        docs = field_docs(cls)
         out = [prefix + f.name for f in fields(cls) if f.name not in docs]
         for f in fields(cls):
-            if is_dataclass(hints[f.name]):
-                out += undocumented(hints[f.name], f"{prefix}{f.name}.")
+            try:
+                t = field_type(cls, f)
+            except NameError:  # a type imported for type checkers only (a config-only field's)
+                t = None
+            if is_dataclass(t):
+                out += undocumented(t, f"{prefix}{f.name}.")
         return out
     assert undocumented(CONFIGS[command]) == []
 

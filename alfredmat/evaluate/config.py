@@ -6,20 +6,28 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Literal, get_args
+from typing import TYPE_CHECKING, Any, Literal, get_args
 
-from alfredmat.alfred.language_profiles import LanguageProfile, language_dir_name, load_language_profile
-from alfredmat.alfred.perception import PerceptionProfile, eval_dir_name, load_profile
-from alfredmat.alfred.splits import SPLIT_ALIASES
-from alfredmat.sim.episode import Limits
-from alfredmat.sim.expert import EXPERT_NAV, ExpertNav
+from alfredmat.sim.nav import EXPERT_NAV, ExpertNav
 from alfredmat.util.options import CONFIG_ONLY, flag
+
+if TYPE_CHECKING:  # the domain loads with the first config built, not with the command line's --help
+    from alfredmat.alfred.language_profiles import LanguageProfile
+    from alfredmat.alfred.perception import PerceptionProfile
+    from alfredmat.sim.episode import Limits
 
 Policy = Literal["model", "expert"]  # the command line lists a trained run first
 Device = Literal["cpu", "cuda"]
 POLICIES: tuple[str, ...] = get_args(Policy)
 SUBGOALS_SUBDIR = "subgoals"  # ALFRED's subgoal mode, under an evaluation's directory
 SCORABLE = ("train", "valid_seen", "valid_unseen")
+
+
+def default_limits() -> Limits:
+    """ALFRED's episode bounds (imported here: the world loads when a config is built)."""
+    from alfredmat.sim.episode import Limits
+
+    return Limits()
 
 
 @dataclass(frozen=True)
@@ -72,7 +80,7 @@ class EvalConfig:
     dump_observations: bool = False
     expert_nav: ExpertNav = "expert"
     inventory: str | None = None
-    limits: Limits = field(default_factory=Limits, metadata=CONFIG_ONLY)
+    limits: Limits = field(default_factory=default_limits, metadata=CONFIG_ONLY)
     run: str | None = None
     checkpoint: str | None = None
     sample: bool = False
@@ -88,6 +96,11 @@ class EvalConfig:
     language_profile: LanguageProfile | None = field(default=None, metadata=CONFIG_ONLY)
 
     def __post_init__(self) -> None:
+        from alfredmat.alfred.language_profiles import load_language_profile
+        from alfredmat.alfred.perception import load_profile
+        from alfredmat.alfred.splits import SPLIT_ALIASES
+        from alfredmat.sim.episode import Limits
+
         object.__setattr__(self, "perception_profile", load_profile(self.perception))
         object.__setattr__(self, "language_profile", load_language_profile(self.language))
         split = SPLIT_ALIASES.get(self.split, self.split)
@@ -141,6 +154,10 @@ def default_out(run: str | Path | None, split: str, policy: str = "model", perce
     RUN/eval-<profile>/<split> for a noisy perception, RUN/eval-lang-<profile>/<split> (or
     RUN/eval-<profile>-lang-<profile>/) for another language, and .../subgoals for ALFRED's subgoal mode.
     Only a model's evaluation has a run to write into (a ValueError otherwise)."""
+    from alfredmat.alfred.language_profiles import language_dir_name, load_language_profile
+    from alfredmat.alfred.perception import eval_dir_name, load_profile
+    from alfredmat.alfred.splits import SPLIT_ALIASES
+
     base = language_dir_name(eval_dir_name(load_profile(perception)), load_language_profile(language))
     if policy != "model" or run is None:
         raise ValueError("--out is required unless --policy model --run RUN is given")

@@ -10,8 +10,6 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from alfredmat.adversarial_config import STEPS, AdversarialConfig
-from alfredmat.alfred.language_profiles import load_language_profile
-from alfredmat.alfred.perception import load_profile
 from alfredmat.condition import Condition
 from alfredmat.util.options import CONFIG_ONLY, flag
 
@@ -65,6 +63,8 @@ class GridConfig:
     eval_language: tuple[str, ...] = ("original",)
 
     def __post_init__(self) -> None:
+        from alfredmat.alfred.language_profiles import load_language_profile
+        from alfredmat.alfred.perception import load_profile
         from alfredmat.sim.subgoal_eval import parse_subgoals
 
         if self.eval_subgoals is not None:

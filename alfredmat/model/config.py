@@ -7,8 +7,17 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Literal, get_args
 
-from alfredmat.alfred.vocab import NUM_CLASSES
-from alfredmat.model.features import NUM_BEV_CHANNELS, NUM_TYPES
+from alfredmat.alfred.vocab import NUM_CLASSES, SUBGOAL_TYPES
+
+NUM_TYPES = len(SUBGOAL_TYPES)
+AFFORDANCE_CHANNELS: tuple[str, ...] = (
+    "observed", "obstacle", "pickable", "receptacle", "togglable", "openable", "ground",
+)
+NUM_AFFORDANCE = len(AFFORDANCE_CHANNELS)
+# BEV layout (model/features.py): affordances, then past masks by subgoal type, then the argument proposal by type.
+PAST_OFFSET = NUM_AFFORDANCE
+PROPOSAL_OFFSET = NUM_AFFORDANCE + NUM_TYPES
+NUM_BEV_CHANNELS = NUM_AFFORDANCE + 2 * NUM_TYPES
 
 LMReadout = Literal["cls", "mean"]
 LM_READOUTS: tuple[str, ...] = get_args(LMReadout)

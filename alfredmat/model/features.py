@@ -11,20 +11,19 @@ from __future__ import annotations
 import numpy as np
 
 from alfredmat.alfred.geometry import GRID_XZ, GRID_Y
-from alfredmat.alfred.vocab import AFFORDANCE_GROUPS, ARGUMENT_CLASSES, NUM_CLASSES, SUBGOAL_TYPES
+from alfredmat.alfred.vocab import AFFORDANCE_GROUPS, ARGUMENT_CLASSES, NUM_CLASSES
+from alfredmat.model.config import (  # noqa: F401 (the channel layout, numpy-free there; re-exported)
+    AFFORDANCE_CHANNELS,
+    NUM_AFFORDANCE,
+    NUM_BEV_CHANNELS,
+    NUM_TYPES,
+    PAST_OFFSET,
+    PROPOSAL_OFFSET,
+)
 
 GRID_X = GRID_XZ  # the voxel grid (docs/contracts.md), defined once in the domain layer
 GRID_Z = GRID_XZ
 NUM_CELLS = GRID_X * GRID_Z
-NUM_TYPES = len(SUBGOAL_TYPES)
-AFFORDANCE_CHANNELS: tuple[str, ...] = (
-    "observed", "obstacle", "pickable", "receptacle", "togglable", "openable", "ground",
-)
-NUM_AFFORDANCE = len(AFFORDANCE_CHANNELS)
-# BEV layout: affordances, then past masks by subgoal type, then the argument proposal by type.
-PAST_OFFSET = NUM_AFFORDANCE
-PROPOSAL_OFFSET = NUM_AFFORDANCE + NUM_TYPES
-NUM_BEV_CHANNELS = NUM_AFFORDANCE + 2 * NUM_TYPES
 
 
 def _group_table() -> np.ndarray:

@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-from alfredmat.alfred.perception import PerceptionProfile, load_profile
-from alfredmat.alfred.splits import SPLIT_ALIASES, SPLITS
 from alfredmat.util.options import CONFIG_ONLY
+
+if TYPE_CHECKING:  # the domain loads with the first config built, not with the command line's --help
+    from alfredmat.alfred.perception import PerceptionProfile
 
 
 @dataclass(frozen=True)
@@ -42,6 +44,9 @@ class PreprocessConfig:
     perception_seed: int = 0
 
     def __post_init__(self) -> None:
+        from alfredmat.alfred.perception import load_profile
+        from alfredmat.alfred.splits import SPLIT_ALIASES, SPLITS
+
         object.__setattr__(self, "profile", load_profile(self.perception))
         object.__setattr__(self, "splits", tuple(SPLIT_ALIASES.get(s, s) for s in self.splits))
         bad = [s for s in self.splits if s not in SPLITS]

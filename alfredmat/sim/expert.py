@@ -12,16 +12,14 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal, get_args
+from typing import Any
 
 from alfredmat.alfred.geometry import dead_reckon
 from alfredmat.alfred.scene import resolve_id
 from alfredmat.alfred.trajectory import Trajectory, parse_object_id
 from alfredmat.alfred.vocab import INTERACTIONS
+from alfredmat.sim.nav import EXPERT_NAV, ExpertNav  # noqa: F401 (re-exported)
 from alfredmat.sim.policy import STOP_SUBGOAL, EpisodeContext, Observation, Subgoal
-
-ExpertNav = Literal["expert", "computed", "replay"]
-EXPERT_NAV: tuple[str, ...] = get_args(ExpertNav)
 
 
 def expert_subgoals(traj: Trajectory, nav: str = "expert", objects: Mapping[str, Any] | None = None) -> list[Subgoal]:
