@@ -104,8 +104,19 @@ def _module_imports() -> dict[str, set[str]]:
                     name = name.rpartition(".")[0]
                 if name and name != mod:
                     found.add(name)
-        edges[mod] = found
+        edges[mod] = found | _lazy_modules(f, mod)
     return edges
+
+
+def _lazy_modules(f: Path, package: str) -> set[str]:
+    """The modules a package's `lazy_names(__name__, {module: names})` imports on first use (util/lazy.py):
+    an import of the package's names is an import of those modules, later."""
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(f.read_text())):
+        if (isinstance(node, ast.Call) and getattr(node.func, "id", "") == "lazy_names" and len(node.args) == 2
+                and isinstance(node.args[1], ast.Dict)):
+            found |= {f"{package}.{k.value}" for k in node.args[1].keys if isinstance(k, ast.Constant)}
+    return found
 
 
 def test_the_domain_layer_imports_no_torch() -> None:
@@ -148,6 +159,7 @@ def test_the_module_graph_sees_lazy_and_relative_imports() -> None:
     assert "alfredmat.train" in edges["alfredmat.cli"]  # `from alfredmat.train import resolve_config, run`, lazy
     assert "alfredmat.alfred.scene" in edges["alfredmat.alfred.evidence"]
     assert "alfredmat.cli" in edges["alfredmat.__main__"]
+    assert "alfredmat.model.subgoal" in edges["alfredmat.model"]  # lazy_names: SubgoalModel on first use
 
 
 def test_the_maintenance_tools_run() -> None:
