@@ -18,9 +18,8 @@ from alfredmat.alfred.geometry import dead_reckon
 from alfredmat.alfred.scene import resolve_id
 from alfredmat.alfred.trajectory import Trajectory, parse_object_id
 from alfredmat.alfred.vocab import INTERACTIONS
+from alfredmat.sim.nav import EXPERT_NAV, ExpertNav  # noqa: F401 (re-exported)
 from alfredmat.sim.policy import STOP_SUBGOAL, EpisodeContext, Observation, Subgoal
-
-EXPERT_NAV = ("expert", "computed", "replay")
 
 
 def expert_subgoals(traj: Trajectory, nav: str = "expert", objects: Mapping[str, Any] | None = None) -> list[Subgoal]:
