@@ -1,7 +1,13 @@
-"""Each file of an evaluation directory has one reader (evaluate/records.py's RunDir), and viz goes through it."""
+"""Each run file has one reader, in the module that writes it, and every caller goes through it: an evaluation
+directory's files (evaluate/records.py's RunDir: identity.json, config.toml, results.json, f1.json,
+subgoal_results.json), a grid cell's cell.json (grid/cells.py), a shard directory's manifest.json
+(preprocess/manifest.py), a curve's fit.json (evaluate/curve.py) and an archived run's diagnostics.json
+(report/archive.py). A damaged file is one line naming it (UnreadableFileError)."""
 
 from __future__ import annotations
 
+import ast
+import json
 from dataclasses import asdict
 from pathlib import Path
 
@@ -11,6 +17,8 @@ from alfredmat.evaluate.config import EvalConfig
 from alfredmat.evaluate.records import RunDir
 from alfredmat.util.errors import UnreadableFileError
 from alfredmat.viz import VizConfig, eval_config
+
+PACKAGE = Path(__file__).resolve().parents[1] / "alfredmat"
 
 
 def _record(d: Path, ec: EvalConfig) -> None:
@@ -65,3 +73,175 @@ def test_a_resume_may_spell_a_path_another_way_but_not_name_another_one(tmp_path
         _record(tmp_path / "ev", EvalConfig("other", "unseen", str(tmp_path / "ev")))
     with pytest.raises(RunDirError, match="alfred_root"):
         _record(tmp_path / "ev", EvalConfig("missing", "unseen", str(tmp_path / "ev")))
+
+
+def _one_line_naming(err: pytest.ExceptionInfo, name: str) -> None:
+    assert isinstance(err.value, UnreadableFileError) and name in str(err.value).split(":")[0]
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("damage", ['{"successes": [', "[1, 2]", "\xff\xfe"])
+def test_a_damaged_results_file_is_one_line_naming_it(tmp_path: Path, damage: str) -> None:
+    (tmp_path / "results.json").write_bytes(damage.encode("latin-1"))
+    with pytest.raises(UnreadableFileError) as err:
+        RunDir(tmp_path).results()
+    _one_line_naming(err, "results.json")
+    (tmp_path / "subgoals").mkdir()
+    (tmp_path / "subgoals" / "subgoal_results.json").write_text(damage)
+    with pytest.raises(UnreadableFileError) as err:
+        RunDir(tmp_path / "subgoals").results("subgoal_results.json")
+    _one_line_naming(err, "subgoal_results.json")
+    (tmp_path / "f1.json").write_text(damage)
+    with pytest.raises(UnreadableFileError) as err:
+        RunDir(tmp_path).f1()
+    _one_line_naming(err, "f1.json")
+    assert RunDir(tmp_path / "nothing").f1() is None
+
+
+def test_the_report_reads_results_through_their_reader(tmp_path: Path) -> None:
+    """A damaged results.json, f1.json or diagnostics.json leaves its run out of the report with the reader's line."""
+    from test_report import make_run
+
+    from alfredmat.report import ReportError, read_run
+
+    run = make_run(tmp_path, "mat", "l,g,s", 7, 0, [1, 0, 1])
+    assert read_run(run).splits["valid_unseen"].f1_support == {"PickupObject": 10}
+    for name in ("eval/valid_unseen/f1.json", "eval/valid_unseen/results.json"):
+        good = (run / name).read_text()
+        (run / name).write_text(good[: len(good) // 2])
+        with pytest.raises(ReportError, match=name.rsplit("/", 1)[-1] + ": not a valid JSON file"):
+            read_run(run)
+        (run / name).write_text(good)
+    (run / "diagnostics.json").write_text("{")
+    with pytest.raises(ReportError, match="diagnostics.json: not a valid JSON file"):
+        read_run(run)
+
+
+def test_a_damaged_cell_record_is_one_line_naming_it(tmp_path: Path) -> None:
+    from alfredmat.condition import Condition
+    from alfredmat.grid.cells import done_record, read_cell_record, write_cell_record
+    from alfredmat.grid.config import CellSpec
+
+    assert read_cell_record(tmp_path) == {} and done_record(tmp_path) is None
+    write_cell_record(tmp_path, "done", "", 12.34, CellSpec(Condition("l,g,s", 7, "mat"), 1))
+    rec = read_cell_record(tmp_path)
+    assert rec == done_record(tmp_path) and (rec["seconds"], rec["cell"]["seed"]) == (12.3, 1)
+    (tmp_path / "cell.json").write_text('{"status": "do')
+    with pytest.raises(UnreadableFileError) as err:
+        done_record(tmp_path)
+    _one_line_naming(err, "cell.json")
+
+
+def test_a_damaged_manifest_is_one_line_naming_it(tmp_path: Path) -> None:
+    """The shard manifest's one reader (Manifest.read) serves the evaluation's inputs and the curve too."""
+    from alfredmat.evaluate.curve import steps_per_epoch
+    from alfredmat.evaluate.inputs import training_shards
+    from alfredmat.evaluate.job import training_perception
+    from alfredmat.model.synthetic import write_synthetic_split
+    from alfredmat.preprocess.manifest import Manifest, ManifestError
+
+    shards = write_synthetic_split(tmp_path / "train", n_trajectories=2)
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.toml").write_text(f'[data]\nshards = "{shards}"\nbatch_size = 1\n')
+    cfg = EvalConfig("/root", "unseen", str(tmp_path / "ev"), "model", run=str(run))
+    assert training_shards(cfg) == shards and training_perception(cfg) == {"profile": "oracle"}
+    assert steps_per_epoch(run, shards) == Manifest.read(shards).counts["annotations"]
+    (shards / "manifest.json").write_text('{"split": "train", ')
+    for read in (lambda: Manifest.read(shards), lambda: training_perception(cfg), lambda: steps_per_epoch(run, shards)):
+        with pytest.raises(ManifestError) as err:
+            read()
+        _one_line_naming(err, "manifest.json")
+    (shards / "manifest.json").write_text(json.dumps({"format_version": "2.0"}))  # JSON, but not a manifest
+    with pytest.raises(ManifestError, match="manifest.json: not a shard manifest"):
+        Manifest.read(shards)
+
+
+def test_a_damaged_fit_record_is_one_line_naming_it(tmp_path: Path) -> None:
+    from alfredmat.evaluate.curve import read_fit
+
+    assert read_fit(tmp_path) is None
+    (tmp_path / "fit.json").write_text('{"requested": 20')
+    with pytest.raises(UnreadableFileError) as err:
+        read_fit(tmp_path)
+    _one_line_naming(err, "fit.json")
+
+
+# --- no module reads a run file raw -----------------------------------------------------------------------------
+RUN_FILES = ("results.json", "cell.json", "manifest.json", "fit.json", "f1.json", "diagnostics.json")
+# the owners' names for them (a raw read through the name is one too)
+RUN_FILE_NAMES = {"RESULTS_FILE", "SUBGOAL_RESULTS", "F1_FILE", "CELL_FILE", "MANIFEST_FILE", "FIT_FILE",
+                  "DIAGNOSTICS_FILE"}
+
+
+def _raw_json_read(node: ast.AST) -> bool:
+    """`json.load(...)`, or `json.loads(...)` of a file's text or bytes."""
+    if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+            and getattr(node.func.value, "id", "") == "json" and node.func.attr in ("load", "loads")):
+        return False
+    return node.func.attr == "load" or any(t in ast.unparse(node.args[0]) for t in ("read_text(", "read_bytes(", "open("))
+
+
+def _names_a_run_file(node: ast.AST) -> bool:
+    for n in ast.walk(node):
+        if isinstance(n, ast.Constant) and isinstance(n.value, str) and n.value.endswith(RUN_FILES):
+            return True
+        if (isinstance(n, ast.Name) and n.id in RUN_FILE_NAMES) or (isinstance(n, ast.Attribute) and n.attr in RUN_FILE_NAMES):
+            return True
+    return False
+
+
+def raw_run_file_reads(tree: ast.AST) -> list[str]:
+    """The functions (and the module's top level) that parse JSON from a file raw and name a run file: each
+    such file goes through its reader (built on util/errors.py's read_json), so none remains."""
+    found = []
+    scopes = [n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef)]
+    for scope in scopes:
+        inner = {id(m) for s in ast.walk(scope) if s is not scope and isinstance(s, ast.FunctionDef | ast.AsyncFunctionDef)
+                 for m in ast.walk(s)}
+        body = [n for n in ast.walk(scope) if id(n) not in inner]
+        if any(map(_raw_json_read, body)) and any(_names_a_run_file(n) for n in body if isinstance(n, ast.expr)):
+            found.append(scope.name)
+    top = [n for n in tree.body if not isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef)]
+    if any(_raw_json_read(n) for s in top for n in ast.walk(s)) and any(map(_names_a_run_file, top)):
+        found.append("<module>")
+    return found
+
+
+def test_no_module_reads_a_run_file_raw() -> None:
+    found = {str(f.relative_to(PACKAGE.parent)): bad for f in sorted(PACKAGE.rglob("*.py"))
+             if (bad := raw_run_file_reads(ast.parse(f.read_text())))}
+    assert found == {}
+
+
+def test_the_raw_read_check_sees_what_the_callers_did() -> None:
+    """The forms the callers used before their readers: a path built beside the read, a name, a nested helper."""
+    tree = ast.parse(
+        "def a(d):\n    f = d / 'results.json'\n    return json.loads(f.read_text())\n"
+        "def b(d):\n    return json.loads((d / CELL_FILE).read_text())\n"
+        "def c(d):\n    with open(d / 'manifest.json') as fh:\n        return json.load(fh)\n"
+        "def ok(d):\n    return read_json(d / 'results.json')\n"
+        "def lines(p):\n    return [json.loads(x) for x in p.read_text().splitlines()]\n")
+    assert raw_run_file_reads(tree) == ["a", "b", "c"]
+
+
+# Every module that parses a JSON file raw, and what it reads: none of them a run file above. A new raw read of a
+# run file, even one that gets the file's path from elsewhere, shows up here as a module not in the list.
+RAW_JSON_READERS = {
+    "alfredmat/util/errors.py": "read_json itself, under every run file's reader",
+    "alfredmat/util/lock.py": "an output directory's lock file",
+    "alfredmat/sim/reach.py": "the reach allowances shipped with the package",
+    "alfredmat/alfred/containment.py": "the containment priors shipped with the package",
+    "alfredmat/alfred/synonyms.py": "ALFRED's traj_data.json and the class list",
+    "alfredmat/alfred/inventory.py": "the static-object inventory (its own reader, `Inventory.load`)",
+    "alfredmat/evaluate/inputs.py": "ALFRED's layouts (gen/layouts/FloorPlanN-openable.json)",
+    "alfredmat/preprocess/run.py": "a preprocess in progress's per-chunk records",
+    "alfredmat/grid/local.py": "the grid's grid.json and status.json",
+    "alfredmat/grid/scheduler.py": "the grid's grid.json (its jobs) and status.json",
+}
+
+
+def test_the_raw_json_readers_read_no_run_file() -> None:
+    found = {str(f.relative_to(PACKAGE.parent)) for f in sorted(PACKAGE.rglob("*.py"))
+             if any(map(_raw_json_read, ast.walk(ast.parse(f.read_text()))))}
+    assert found == set(RAW_JSON_READERS)

@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from alfredmat.bench.config import DEFAULT_ALFRED_SRC, REPO, GpuCheckConfig  # noqa: F401 (re-exported)
+from alfredmat.evaluate.records import RunDir
 from alfredmat.util.log import get_logger
 
 log = get_logger(__name__)
@@ -401,7 +402,7 @@ def evaluate_checks(step: Step, work: Path) -> None:
                 c.detail["per_run"] = {r: d for r, (_, d) in results.items()}
                 c.detail["cpu_fp32"] = mat_nontrivial(read_metrics(c.detail["cpu_fp32_reference"]))[1]  # for comparison
             elif c.name == "evaluates_on_cpu":
-                res = json.loads(Path(c.detail["results"]).read_text())
+                res = RunDir(Path(c.detail["results"]).parent).results()  # the evaluation's one reader
                 n = res["results"]["all"]["success"]["num_evals"]
                 c.detail.update({"episodes": n, "errors": len(res.get("errors", []))})
                 c.pass_ = n == EVAL_EPISODES and not res.get("errors")

@@ -21,6 +21,8 @@ from pathlib import Path
 from typing import Any
 
 from alfredmat.evaluate.config import Device, EvalConfig
+from alfredmat.evaluate.records import RESULTS_FILE, RunDir
+from alfredmat.util.errors import read_json
 from alfredmat.util.io import atomic_write_text
 from alfredmat.util.options import CONFIG_ONLY, flag
 
@@ -76,16 +78,17 @@ def training_config(run: Path):
 
 def steps_per_epoch(run: Path, train_shards: Path) -> int:
     """Optimiser steps in one epoch of the run (one rank): ⌈annotations / batch size⌉."""
+    from alfredmat.preprocess.manifest import Manifest
+
     data = training_config(run).data
-    manifest = json.loads((train_shards / "manifest.json").read_text())
-    episodes = manifest["counts"]["annotations"]
+    episodes = Manifest.read(train_shards).counts["annotations"]
     if data.limit_episodes:
         episodes = min(episodes, data.limit_episodes)
     return math.ceil(episodes / data.batch_size)
 
 
-def _split_row(results_file: Path, split: str) -> dict[str, float]:
-    data = json.loads(results_file.read_text())
+def _split_row(data: dict[str, Any], split: str) -> dict[str, float]:
+    """One split's columns of a curve row, from its evaluation's results.json."""
     overall, tf = data["results"]["all"], data.get("teacher_forced") or {}
     return {f"{split}_sr": overall["success"]["success_rate"],
             f"{split}_gc": overall["goal_condition_success"]["goal_condition_success_rate"],
@@ -93,21 +96,28 @@ def _split_row(results_file: Path, split: str) -> dict[str, float]:
             f"{split}_arg_acc": tf.get("argument_accuracy", float("nan"))}
 
 
-def _check_same_evaluation(results_file: Path, cfg: CurveConfig, checkpoint: Path) -> None:
+def _check_same_evaluation(evaluation: RunDir, cfg: CurveConfig, checkpoint: Path) -> None:
     """An existing evaluation is reused only when it evaluated this checkpoint with this episode subset."""
-    done = json.loads(results_file.read_text()).get("config", {})
+    results_file = evaluation.path / RESULTS_FILE
+    done = evaluation.results().get("config", {})
     if done.get("every") != cfg.every or Path(done.get("checkpoint") or "").name != checkpoint.name:
         raise ValueError(f"{results_file}: evaluated with --every {done.get('every')} on {done.get('checkpoint')}, "
                          f"not --every {cfg.every} on {checkpoint}; remove {results_file.parent.parent} to evaluate again")
 
 
+def read_fit(out: Path) -> dict[str, Any] | None:
+    """A checkpoint's cached fit (fit.json, written by `_fit`), None before the first; the one reader of that
+    file, an UnreadableFileError naming it when damaged."""
+    path = out / FIT_FILE
+    return read_json(path, "delete it to score the fit again") if path.is_file() else None
+
+
 def _fit(cfg: CurveConfig, checkpoint: Path, shards: Path, out: Path) -> dict[str, Any]:
     """Teacher-forced figures on the first fit_episodes training annotations (cached in fit.json, and scored
     again when it holds another number of annotations)."""
-    if (out / FIT_FILE).is_file():
-        cached = json.loads((out / FIT_FILE).read_text())
-        if cached.get("requested") == cfg.fit_episodes and cached.get("shards") == str(shards):
-            return cached
+    cached = read_fit(out)
+    if cached is not None and cached.get("requested") == cfg.fit_episodes and cached.get("shards") == str(shards):
+        return cached
     from alfredmat.evaluate.teacher_forced import teacher_forced
     from alfredmat.train.checkpoint import load_predictor
 
@@ -137,13 +147,13 @@ def run(cfg: CurveConfig, progress: Callable[[str], Any] | None = None) -> list[
         for split in SPLITS:
             if progress:
                 progress(f"step {step}: {split}")
-            results_file = out / split / "results.json"
-            if results_file.is_file():
-                _check_same_evaluation(results_file, cfg, ckpt)
+            evaluation = RunDir(out / split)
+            if (evaluation.path / RESULTS_FILE).is_file():
+                _check_same_evaluation(evaluation, cfg, ckpt)
             else:
                 job.run(EvalConfig(cfg.alfred_root, split, str(out / split), "model", run=str(run_dir),
                                    checkpoint=str(ckpt), every=cfg.every, device=cfg.device), workers=cfg.workers)
-            row.update(_split_row(results_file, split))
+            row.update(_split_row(evaluation.results(), split))
         if cfg.fit_episodes:
             if progress:
                 progress(f"step {step}: fit on {cfg.fit_episodes} train annotations")

@@ -71,12 +71,13 @@ def _shard_trials(shards: Path) -> tuple[set[str], str]:
     """The trial ids a shard directory holds and the root its manifest names."""
     import pyarrow.parquet as pq
 
-    manifest = shards / "manifest.json"
+    from alfredmat.preprocess.manifest import MANIFEST_FILE, Manifest
+
+    m = Manifest.read(shards)  # a ManifestError (an UnreadableFileError) naming it when damaged
     try:
-        m = json.loads(manifest.read_text())
-        files = [shards / str(e["file"]) for e in m["shards"]["trajectories"]]
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        raise UnreadableFileError(manifest, f"not a shard manifest ({e})") from None
+        files = [shards / str(e["file"]) for e in m.shards["trajectories"]]
+    except (KeyError, TypeError) as e:
+        raise UnreadableFileError(shards / MANIFEST_FILE, f"not a shard manifest (no trajectory shards: {e})") from None
     trials: set[str] = set()
     for f in files:
         try:
@@ -84,7 +85,7 @@ def _shard_trials(shards: Path) -> tuple[set[str], str]:
         except (OSError, ValueError, KeyError) as e:  # pyarrow's errors are OSError / ValueError subclasses
             raise UnreadableFileError(f, f"unreadable Parquet file ({str(e).splitlines()[0]}); re-run "
                                          "`alfredmat preprocess`") from None
-    return trials, str(m.get("source_root", "?"))
+    return trials, str(m.source_root)
 
 
 def _scene(ar: AlfredRoot, ep: Episode) -> int | None:

@@ -29,7 +29,7 @@ from alfredmat.evaluate.config import EvalConfig
 from alfredmat.evaluate.inputs import resolve_inputs, run_config, shards_for
 from alfredmat.evaluate.language import language_summary
 from alfredmat.evaluate.metrics import results
-from alfredmat.evaluate.records import RunDir
+from alfredmat.evaluate.records import F1_FILE, RESULTS_FILE, RunDir
 from alfredmat.sim.episode import Runner
 from alfredmat.sim.expert import ExpertPolicy
 from alfredmat.sim.export import metadata, state_record
@@ -180,7 +180,7 @@ def _run(cfg: EvalConfig, progress: Callable[[int, int], Any] | None, workers: i
     if cfg.reworded is not None:
         res["language"] = language_summary(cfg.reworded, recs)
     res.update(side_result)
-    RunDir.write_json(rundir.path / "results.json", res)
+    RunDir.write_json(rundir.path / RESULTS_FILE, res)
     return res
 
 
@@ -203,11 +203,12 @@ def training_perception(cfg: EvalConfig) -> dict[str, Any] | None:
     evaluation's own: training on noisy maps and testing on the oracle's is a legitimate experiment."""
     if cfg.policy != "model":
         return None
+    from alfredmat.preprocess.manifest import MANIFEST_FILE, Manifest
+
     train_dir = run_config(cfg).get("data", {}).get("shards", "")
-    manifest = Path(train_dir) / "manifest.json" if train_dir else None
-    if manifest is None or not manifest.is_file():
+    if not train_dir or not (Path(train_dir) / MANIFEST_FILE).is_file():
         return None
-    return json.loads(manifest.read_text()).get("perception") or {"profile": "oracle"}
+    return Manifest.read(train_dir).perception or {"profile": "oracle"}
 
 
 def select_episodes(episodes: list, every: int = 1, limit: int | None = None) -> list:
@@ -226,7 +227,7 @@ def _teacher_forced(cfg: EvalConfig, out: Path) -> dict[str, Any]:
         return {"per_subgoal_f1": None}
     tf = teacher_forced(cached_predictor(cfg.checkpoint or cfg.run, cfg.device), str(shards),
                         limit_episodes=cfg.limit or None, show_progress=False)
-    RunDir.write_json(out / "f1.json", {"shards": str(shards), **tf.to_dict()})
+    RunDir.write_json(out / F1_FILE, {"shards": str(shards), **tf.to_dict()})
     return {"per_subgoal_f1": {t: s.f1 for t, s in tf.per_type.items()},
             "teacher_forced": {"type_accuracy": tf.type_accuracy, "argument_accuracy": tf.argument_accuracy,
                                "mask_instance_accuracy": tf.mask_instance_accuracy, "steps": tf.steps,

@@ -1,5 +1,5 @@
 """The evaluation directory: config record, append-only episodes.jsonl (one record per episode, however
-often the run was interrupted or started), atomic JSON writes."""
+often the run was interrupted or started), atomic JSON writes, and the one reader of each file in it."""
 
 from __future__ import annotations
 
@@ -13,12 +13,15 @@ from typing import Any
 
 import tomli_w
 
-from alfredmat.util.errors import UnreadableFileError, read_toml
+from alfredmat.util.errors import read_json, read_toml
 from alfredmat.util.jsonl import appender, read_jsonl
 from alfredmat.util.log import get_logger
 from alfredmat.util.provenance import record as provenance
 
 log = get_logger(__name__)
+
+RESULTS_FILE = "results.json"  # the evaluation's result, ALFRED's layout (evaluate/metrics.py)
+F1_FILE = "f1.json"  # the teacher-forced figures beside it (`eval --policy model`)
 
 
 class RunDirError(ValueError):
@@ -52,14 +55,22 @@ class RunDir:
         ident = self.path / "identity.json"
         if not ident.exists():
             return None
-        try:
-            return json.loads(ident.read_text())
-        except ValueError as e:
-            raise UnreadableFileError(ident, f"not readable ({e}); delete it to start this evaluation afresh") from None
+        return read_json(ident, "delete it to start this evaluation afresh")
 
     def config(self) -> dict[str, Any]:
         """The recorded settings (config.toml as `record` wrote them); the one reader of that file."""
         return read_toml(self.path / "config.toml")
+
+    def results(self, name: str = RESULTS_FILE) -> dict[str, Any]:
+        """The evaluation's result as its job wrote it: results.json, or `eval --subgoals`'s
+        subgoal_results.json (`name`) in its own directory; the one reader of those files. A damaged one is
+        an UnreadableFileError naming it; a missing one an OSError."""
+        return read_json(self.path / name, "evaluate again with the same --out to write it anew")
+
+    def f1(self) -> dict[str, Any] | None:
+        """The teacher-forced figures (f1.json), None when the evaluation scored none; the one reader of that file."""
+        path = self.path / F1_FILE
+        return read_json(path, "evaluate again with the same --out to write it anew") if path.is_file() else None
 
     def finished(self) -> set[tuple[str, int]]:
         """(task, repeat_idx) of every recorded episode."""

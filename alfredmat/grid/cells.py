@@ -11,6 +11,7 @@ import itertools
 import json
 import shlex
 import tomllib
+from dataclasses import asdict
 from pathlib import Path
 
 from alfredmat.alfred.language_profiles import load_language_profile
@@ -18,6 +19,8 @@ from alfredmat.condition import parse_perturb
 from alfredmat.evaluate.config import default_out
 from alfredmat.evaluate.subgoals import RESULTS_FILE as SUBGOAL_RESULTS
 from alfredmat.grid.config import CellSpec, GridCommand, GridConfig
+from alfredmat.util.errors import read_json
+from alfredmat.util.io import atomic_write_text
 
 PRESETS: dict[str, list[dict]] = {
     # Table 3: the HLSM baseline, full MAT, (i) the VILLA update, (ii) one perturbation dropped, and the
@@ -38,6 +41,7 @@ PRESETS: dict[str, list[dict]] = {
         {"perturb": "l,g,s", "alpha": 7, "optimizer": "mat", "epsilon_ratio": r} for r in (0.01, 0.03, 0.1, 0.3, 1.0)],
 }
 EVAL_SPLITS = ("valid_seen", "valid_unseen")
+CELL_FILE = "cell.json"  # a cell's record (`write_cell_record`), in its directory
 
 
 def cell_dir(grid_out: str | Path, spec: CellSpec) -> Path:
@@ -175,14 +179,28 @@ def cell_state(cfg: GridConfig, spec: CellSpec) -> str:
     run = cell_dir(cfg.out, spec)
     if all(r.exists() for r in eval_results(cfg, spec)):
         return "done"
-    rec = run / "cell.json"
-    if rec.exists() and json.loads(rec.read_text()).get("status") == "failed":
+    if read_cell_record(run).get("status") == "failed":
         return "failed"
     return "partial" if (run / "config.toml").exists() else "pending"
 
 
 def done_record(run: Path) -> dict | None:
     """The cell's cell.json when its chain finished once (status done: its training is complete), else None."""
-    rec = run / "cell.json"
-    data = json.loads(rec.read_text()) if rec.is_file() else {}
+    data = read_cell_record(run)
     return data if data.get("status") == "done" else None
+
+
+def write_cell_record(run: Path, status: str, error: str, seconds: float, spec: CellSpec) -> None:
+    """RUN/cell.json when the cell's chain ends (status done or failed, the error, its seconds in all, its
+    condition and seed), atomically; `read_cell_record` reads it back."""
+    atomic_write_text(run / CELL_FILE, json.dumps({"status": status, "error": error, "seconds": round(seconds, 1),
+                                                   "cell": {**asdict(spec.condition), "seed": spec.seed}},
+                                                  indent=1) + "\n")
+
+
+def read_cell_record(run: Path) -> dict:
+    """RUN/cell.json, {} before the chain first ended; the one reader of that file (the launchers' `cell_state`
+    and `done_record`). A damaged one is an UnreadableFileError naming it."""
+    path = run / CELL_FILE
+    return read_json(path, "delete it and run the grid again: the cell's state is then read from its files") \
+        if path.is_file() else {}

@@ -26,7 +26,16 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
 
-from alfredmat.grid.cells import CellSpec, GridConfig, cell_commands, cell_dir, cell_state, done_record, eval_results
+from alfredmat.grid.cells import (
+    CellSpec,
+    GridConfig,
+    cell_commands,
+    cell_dir,
+    cell_state,
+    done_record,
+    eval_results,
+    write_cell_record,
+)
 from alfredmat.grid.table import LiveTable
 from alfredmat.util.io import atomic_write_text
 from alfredmat.util.provenance import record as provenance
@@ -69,10 +78,10 @@ def run_cell(cfg: GridConfig, spec: CellSpec, states: dict[str, str],
                                 stdin=subprocess.DEVNULL, env=child_env(cfg.jobs),
                                 preexec_fn=preexec).returncode
         if rc != 0:
-            _record(run, "failed", f"`{shlex.join(cmd)}` exited {rc}; see {log}", before + time.time() - t0, spec)
+            write_cell_record(run, "failed", f"`{shlex.join(cmd)}` exited {rc}; see {log}", before + time.time() - t0, spec)
             states[spec.name] = "failed"
             return "failed"
-    _record(run, "done", "", before + time.time() - t0, spec)
+    write_cell_record(run, "done", "", before + time.time() - t0, spec)
     states[spec.name] = "done"
     return "done"
 
@@ -95,12 +104,6 @@ def child_env(jobs: int, environ: dict[str, str] | None = None, cores: int | Non
     if jobs > 1 and "OMP_NUM_THREADS" not in env:
         env["OMP_NUM_THREADS"] = str(max(1, (cores or os.cpu_count() or 1) // jobs))
     return env
-
-
-def _record(run: Path, status: str, error: str, seconds: float, spec: CellSpec) -> None:
-    atomic_write_text(run / "cell.json", json.dumps({"status": status, "error": error, "seconds": round(seconds, 1),
-                                                     "cell": {**asdict(spec.condition), "seed": spec.seed}},
-                                                    indent=1) + "\n")
 
 
 # --- the grid ------------------------------------------------------------------------------------

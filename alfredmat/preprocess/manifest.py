@@ -10,11 +10,15 @@ from pathlib import Path
 from alfredmat.alfred import geometry as g
 from alfredmat.alfred.vocab import ARGUMENT_CLASSES, SUBGOAL_TYPES
 from alfredmat.preprocess.schema import FORMAT_VERSION
+from alfredmat.util.errors import UnreadableFileError, read_json
 from alfredmat.util.io import atomic_write_text
 
+MANIFEST_FILE = "manifest.json"
 
-class ManifestError(ValueError):
-    """A manifest that cannot be used by this version of alfredmat."""
+
+class ManifestError(UnreadableFileError):
+    """A manifest that cannot be used by this version of alfredmat (damaged, or another shard format): the
+    one-line error naming the file."""
 
 
 def grid_constants() -> dict:
@@ -33,7 +37,7 @@ def check_version(version: str, path: Path) -> None:
     version only adds to the format; a newer minor may hold what this reader would drop)."""
     ours, theirs = _parse_version(FORMAT_VERSION), _parse_version(version)
     if theirs is None or theirs[0] != ours[0] or theirs[1] > ours[1]:
-        raise ManifestError(f"{path}: shard format {version}, this alfredmat reads {FORMAT_VERSION}; "
+        raise ManifestError(path, f"shard format {version}, this alfredmat reads {FORMAT_VERSION}; "
                             "re-run `alfredmat preprocess`" + (" with a newer alfredmat" if theirs and theirs > ours
                                                               else ""))
 
@@ -62,19 +66,26 @@ class Manifest:
         d = asdict(self)
         if not d["perception"]:
             d.pop("perception")
-        atomic_write_text(Path(directory) / "manifest.json", json.dumps(d, indent=1) + "\n")
+        atomic_write_text(Path(directory) / MANIFEST_FILE, json.dumps(d, indent=1) + "\n")
 
     @classmethod
-    def read(cls, directory: Path) -> Manifest:
-        """Read and check the version (`check_version`); unknown keys warn."""
-        path = Path(directory) / "manifest.json"
+    def read(cls, directory: str | Path) -> Manifest:
+        """Read and check the version (`check_version`); unknown keys warn. The one reader of manifest.json
+        (the model's loader, the evaluation's inputs and the learning curve go through it): a missing,
+        damaged or foreign file is a ManifestError naming it."""
+        path = Path(directory) / MANIFEST_FILE
         try:
-            raw = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as e:
-            raise ManifestError(f"{path}: cannot read manifest ({e})") from None
+            raw = read_json(path, "re-run `alfredmat preprocess`")
+        except UnreadableFileError as e:
+            raise ManifestError(path, e.reason) from None
+        except OSError as e:
+            raise ManifestError(path, f"cannot read manifest ({e})") from None
         check_version(str(raw.get("format_version", "0")), path)
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(raw) - known)
         if unknown:
             warnings.warn(f"{path}: ignoring unknown manifest keys {unknown}", stacklevel=2)
-        return cls(**{k: v for k, v in raw.items() if k in known})
+        try:
+            return cls(**{k: v for k, v in raw.items() if k in known})
+        except TypeError as e:  # a required field missing
+            raise ManifestError(path, f"not a shard manifest ({e}); re-run `alfredmat preprocess`") from None

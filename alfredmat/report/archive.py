@@ -17,6 +17,8 @@ import json
 import shutil
 from pathlib import Path
 
+from alfredmat.evaluate.records import RunDir
+from alfredmat.util.errors import read_json
 from alfredmat.util.io import atomic_write_text
 from alfredmat.util.jsonl import read_jsonl
 
@@ -69,7 +71,7 @@ def archive_run(run_dir: Path, dest: Path, diagnostics: dict[str, float]) -> Pat
                 continue
             dst = target / eval_dir.name / split
             dst.mkdir(parents=True, exist_ok=True)
-            data = json.loads((src / "results.json").read_text())
+            data = RunDir(src).results()
             atomic_write_text(dst / "results.json", json.dumps(slim_results(data), separators=(",", ":")) + "\n")
             for name in EVAL_COPIED:
                 if (src / name).is_file():
@@ -84,6 +86,13 @@ def archive_run(run_dir: Path, dest: Path, diagnostics: dict[str, float]) -> Pat
     return target
 
 
+def read_archived_diagnostics(run_dir: Path) -> dict | None:
+    """An archived run's MAT diagnostics (diagnostics.json, as `archive_run` wrote them), None in a run that
+    is not an archive; the one reader of that file, an UnreadableFileError naming it when damaged."""
+    path = run_dir / DIAGNOSTICS_FILE
+    return read_json(path, "archive the run again") if path.is_file() else None
+
+
 SUBGOAL_FIELDS = ("trial", "repeat_idx", "subgoal_idx", "subgoal_type", "subgoal_path_weighted_success_spl",
                   "subgoal_path_len_weight")
 
@@ -92,10 +101,9 @@ def _archive_subgoals(src: Path, dst: Path) -> None:
     """`eval --subgoals` results (the report's closed-loop column), entries cut to what the report reads."""
     from alfredmat.evaluate.subgoals import RESULTS_FILE, SUBDIR
 
-    f = src / SUBDIR / RESULTS_FILE
-    if not f.is_file():
+    if not (src / SUBDIR / RESULTS_FILE).is_file():
         return
-    data = json.loads(f.read_text())
+    data = RunDir(src / SUBDIR).results(RESULTS_FILE)
     out = {k: data[k] for k in ("results", "unscorable", "errors", "config") if k in data}
     for name in ("successes", "failures"):
         out[name] = {t: [{k: e[k] for k in SUBGOAL_FIELDS if k in e} for e in entries]

@@ -12,7 +12,6 @@ changed (results.json's `language`) is kept beside.
 from __future__ import annotations
 
 import io
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,7 +21,7 @@ from alfredmat.alfred.language_profiles import PROFILE_ORDER
 from alfredmat.alfred.vocab import TASK_TYPES
 from alfredmat.report.render import loss_markdown, profile_delta_markdown
 from alfredmat.report.robustness import Robustness, build_robustness
-from alfredmat.report.runs import SPLIT_NAMES, ReportError, read_results
+from alfredmat.report.runs import SPLIT_NAMES, read_results, read_results_file
 from alfredmat.report.stats import Report
 
 
@@ -61,10 +60,7 @@ def build_language(rep: Report) -> LanguageTable | None:
                     f = d / split / "results.json" if d is not None else None
                     if f is None or not f.is_file():
                         continue
-                    try:
-                        summary = json.loads(f.read_text()).get("language") or {}
-                    except json.JSONDecodeError as e:
-                        raise ReportError(f"{f}: cannot read ({e})") from None
+                    summary = read_results_file(f).get("language") or {}
                     vals.append(float(summary.get("changed_fraction", 0.0)))
         rob.noise[prof] = {"changed_fraction": float(np.mean(vals)) if vals else 0.0}
     return rob

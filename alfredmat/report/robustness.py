@@ -15,7 +15,6 @@ table applied to the per-episode losses. Rendered by `render`, drawn by `plots`.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -23,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from alfredmat.alfred.perception import PROFILE_ORDER
-from alfredmat.report.runs import SPLITS, ReportError, Run, SplitOutcome, profile_dirs, read_results
+from alfredmat.report.runs import SPLITS, Run, SplitOutcome, profile_dirs, read_results, read_results_file
 from alfredmat.report.stats import (
     Cell,
     Report,
@@ -168,10 +167,7 @@ def _measured_noise(dirs: list[Path], splits: list[str]) -> dict[str, float]:
             f = d / split / "results.json"
             if not f.is_file():
                 continue
-            try:
-                totals = (json.loads(f.read_text()).get("perception") or {}).get("totals") or {}
-            except json.JSONDecodeError as e:
-                raise ReportError(f"{f}: cannot read ({e})") from None
+            totals = (read_results_file(f).get("perception") or {}).get("totals") or {}
             for k in NOISE_KEYS:
                 if k in totals:
                     vals[k].append(float(totals[k]))

@@ -16,6 +16,7 @@ import numpy as np
 from alfredmat.condition import Condition
 from alfredmat.defaults import DEFAULT_EPSILON_RATIO
 from alfredmat.evaluate.records import RunDir
+from alfredmat.report.archive import read_archived_diagnostics
 from alfredmat.report.subgoals import read_subgoal_results
 from alfredmat.train.config import TrainConfig, config_from_dict, flatten, read_config_file
 from alfredmat.util.errors import UnreadableFileError
@@ -125,10 +126,9 @@ def read_run(run_dir: str | Path) -> Run:
     if not splits:
         raise ReportError(f"{run_dir}: no eval/<split>/results.json")
     diagnostics = read_diagnostics(run_dir / "metrics.jsonl")
-    archived = run_dir / "diagnostics.json"  # an archived run (`alfredmat.report.archive`) keeps the figures, not the steps
-    if not diagnostics and archived.is_file():
-        data = json.loads(archived.read_text())
-        diagnostics = {k: float(v) for k, v in data.items() if k in DIAGNOSTICS or k == "steps"}
+    archived = None if diagnostics else _archived(run_dir)  # an archived run keeps the figures, not the steps
+    if archived:
+        diagnostics = {k: float(v) for k, v in archived.items() if k in DIAGNOSTICS or k == "steps"}
     return Run(str(run_dir), cond, cfg.seed, splits, _settings(raw, run_dir), diagnostics)
 
 
@@ -149,11 +149,28 @@ def read_diagnostics(path: Path, tail: float = 0.1) -> dict[str, float]:
     return {k: float(np.mean([r[k] for r in last])) for k in DIAGNOSTICS} | {"steps": float(len(rows))}
 
 
-def read_results(path: Path) -> SplitOutcome:
+def _archived(run_dir: Path) -> dict | None:
     try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
+        return read_archived_diagnostics(run_dir)
+    except UnreadableFileError as e:
+        raise ReportError(str(e)) from None
+
+
+def read_results_file(path: Path) -> dict:
+    """An evaluation's results.json (`path`) through its one reader (`RunDir.results`); ReportError naming the
+    file when it cannot be read, so that the report leaves that run out with the reason."""
+    try:
+        return RunDir(path.parent).results(path.name)
+    except UnreadableFileError as e:  # names the file already
+        raise ReportError(str(e)) from None
+    except OSError as e:
         raise ReportError(f"{path}: cannot read ({e})") from None
+
+
+def read_results(path: Path) -> SplitOutcome:
+    """One evaluation's per-episode outcomes (results.json at `path`), with its F1 support (f1.json) and its
+    closed-loop subgoal outcomes (`eval --subgoals`), if any."""
+    data = read_results_file(path)
     out = SplitOutcome({}, {}, {}, {})
     for name, ok in (("successes", 1.0), ("failures", 0.0)):
         for ep in data.get(name, []):
@@ -163,14 +180,13 @@ def read_results(path: Path) -> SplitOutcome:
             out.total[key] = float(ep["total_goal_conditions"])
             out.task_type[key] = str(ep.get("type", ""))
     out.f1 = {k: float(v) for k, v in (data.get("per_subgoal_f1") or {}).items()}
-    f1_file = path.parent / "f1.json"
-    if f1_file.is_file():
-        per_type = json.loads(f1_file.read_text()).get("per_type", {})
-        out.f1_support = {k: int(v.get("support", 0)) for k, v in per_type.items()}
     try:
+        f1 = RunDir(path.parent).f1()
         out.subgoals = read_subgoal_results(path.parent)
-    except ValueError as e:
+    except ValueError as e:  # an UnreadableFileError naming the file
         raise ReportError(str(e)) from None
+    if f1 is not None:
+        out.f1_support = {k: int(v.get("support", 0)) for k, v in f1.get("per_type", {}).items()}
     return out
 
 

@@ -10,12 +10,12 @@ together: they share the scene and the plan, so they do not vary independently).
 from __future__ import annotations
 
 import io
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from alfredmat.evaluate.records import RunDir
 from alfredmat.evaluate.subgoals import RESULTS_FILE, SUBDIR
 from alfredmat.sim.subgoal_eval import ALFRED_SUBGOALS
 
@@ -38,13 +38,9 @@ class SubgoalOutcome:
 
 def read_subgoal_results(eval_dir: Path) -> dict[str, dict[Key, SubgoalOutcome]]:
     """type → key → outcome from EVAL_DIR/subgoals/subgoal_results.json; {} when the run has none."""
-    f = eval_dir / SUBDIR / RESULTS_FILE
-    if not f.is_file():
+    if not (eval_dir / SUBDIR / RESULTS_FILE).is_file():
         return {}
-    try:
-        data = json.loads(f.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise ValueError(f"{f}: cannot read ({e})") from None
+    data = RunDir(eval_dir / SUBDIR).results(RESULTS_FILE)  # an UnreadableFileError naming it when damaged
     out: dict[str, dict[Key, SubgoalOutcome]] = {}
     for name, ok in (("successes", 1.0), ("failures", 0.0)):
         for t, entries in data.get(name, {}).items():

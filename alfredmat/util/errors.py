@@ -3,6 +3,7 @@ random bytes, another format). The command line prints it as one line `Error: PA
 
 from __future__ import annotations
 
+import json
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -25,3 +26,17 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         return tomllib.loads(path.read_bytes().decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise UnreadableFileError(path, f"not a valid TOML file ({e})") from None
+
+
+def read_json(path: str | Path, hint: str = "") -> dict[str, Any]:
+    """A JSON object file as a dict; UnreadableFileError naming the file when it is not one (torn by a crash,
+    truncated, another format), `hint` (what to do about it) ending the message. The run files' readers are
+    built on it, so that every damaged run file reads as the same one-line error; a missing file is an OSError."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_bytes().decode("utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise UnreadableFileError(path, f"not a valid JSON file ({e})" + (f"; {hint}" if hint else "")) from None
+    if not isinstance(data, dict):
+        raise UnreadableFileError(path, f"not a JSON object (a {type(data).__name__})" + (f"; {hint}" if hint else ""))
+    return data
