@@ -13,7 +13,10 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from alfredmat.bench import gpu as bench_gpu
+from alfredmat.bench.gpu_calls import time_steps
+from alfredmat.bench.gpu_checks import curves_agree, evaluate_checks, mat_nontrivial
+from alfredmat.bench.gpu_plan import Step, plan
+from alfredmat.bench.gpu_validate import validate
 from alfredmat.cli import app
 
 STEPS = ["1_preprocess", "2_train", "3_eval", "4_bench", "5_torchrun"]
@@ -33,8 +36,8 @@ def alfred_src(tmp_path: Path) -> Path:
     return src
 
 
-def _plan(tmp_path: Path, alfred_src: Path, gpus: int = 1) -> list[bench_gpu.Step]:
-    return bench_gpu.plan(tmp_path / "work", alfred_src, gpus)
+def _plan(tmp_path: Path, alfred_src: Path, gpus: int = 1) -> list[Step]:
+    return plan(tmp_path / "work", alfred_src, gpus)
 
 
 def test_dry_run_plans_and_validates_every_step(tmp_path: Path, alfred_src: Path) -> None:
@@ -77,7 +80,7 @@ def test_validation_fails_a_broken_command(tmp_path: Path, alfred_src: Path, bad
     steps = _plan(tmp_path, alfred_src)
     action = steps[1].actions[1]  # the BERT-base CUDA train command
     action.argv = [bad[1] if a == bad[0] else a for a in action.argv]
-    errors = bench_gpu.validate(steps, tmp_path / "work", alfred_src, app)
+    errors = validate(steps, tmp_path / "work", alfred_src, app)
     assert len(errors) == 1 and expected in errors[0] and errors[0].startswith("2_train")
     assert action.error
 
@@ -86,14 +89,14 @@ def test_validation_fails_bad_torchrun_and_call_arguments(tmp_path: Path, alfred
     steps = _plan(tmp_path, alfred_src)
     steps[4].actions[0].argv = [a.replace("--nproc_per_node", "--nprocs_per_node") for a in steps[4].actions[0].argv]
     steps[3].actions[0].kwargs["repeat"] = 5
-    errors = bench_gpu.validate(steps, tmp_path / "work", alfred_src, app)
+    errors = validate(steps, tmp_path / "work", alfred_src, app)
     assert len(errors) == 2 and "repeat" in errors[0] and "torchrun refuses" in errors[1]
 
 
 def test_validation_needs_the_data_and_an_empty_work_dir(tmp_path: Path) -> None:
     work = tmp_path / "work"
     (work / "old").mkdir(parents=True)
-    errors = bench_gpu.validate([], work, tmp_path / "nowhere", app)
+    errors = validate([], work, tmp_path / "nowhere", app)
     assert any("not empty" in e for e in errors) and any("unpack.py" in e for e in errors)
 
 
@@ -109,22 +112,22 @@ def test_real_run_without_cuda_is_a_one_line_error(tmp_path: Path, alfred_src: P
 
 def test_loss_curve_tolerance() -> None:
     cpu = [28.7, 27.0, 27.1, 24.8, 28.7]
-    ok, d = bench_gpu.curves_agree([x * 1.004 for x in cpu], cpu)  # dropout-sized noise passes
+    ok, d = curves_agree([x * 1.004 for x in cpu], cpu)  # dropout-sized noise passes
     assert ok and d["max_rel"] == pytest.approx(0.004, abs=1e-5)
-    assert not bench_gpu.curves_agree(cpu[1:] + cpu[:1], cpu)[0]  # a shifted data order fails
-    assert not bench_gpu.curves_agree([float("nan")] + cpu[1:], cpu)[0]
-    assert not bench_gpu.curves_agree(cpu[:3], cpu)[0]
+    assert not curves_agree(cpu[1:] + cpu[:1], cpu)[0]  # a shifted data order fails
+    assert not curves_agree([float("nan")] + cpu[1:], cpu)[0]
+    assert not curves_agree(cpu[:3], cpu)[0]
 
 
 def test_mat_diagnostics_thresholds() -> None:
     good = {"delta_ratio_l": 0.03, "delta_ratio_g": 0.03, "delta_ratio_s": 0.03, "kl": 1.2e-4, "adv_gain": 0.07,
             "loss": 20.0}
-    assert bench_gpu.mat_nontrivial([good] * 3)[0]
+    assert mat_nontrivial([good] * 3)[0]
     for key, value in [("delta_ratio_g", 0.0), ("delta_ratio_s", 1.2), ("kl", 1e-6), ("adv_gain", -0.2),
                        ("loss", float("inf"))]:
-        ok, detail = bench_gpu.mat_nontrivial([good, {**good, key: value}, good])
+        ok, detail = mat_nontrivial([good, {**good, key: value}, good])
         assert not ok, (key, detail)
-    assert not bench_gpu.mat_nontrivial([])[0]
+    assert not mat_nontrivial([])[0]
 
 
 def test_checks_read_the_runs(tmp_path: Path, alfred_src: Path) -> None:
@@ -139,13 +142,13 @@ def test_checks_read_the_runs(tmp_path: Path, alfred_src: Path) -> None:
     for a in step.actions:
         a.rc = 0
     step.seconds = 100.0
-    bench_gpu.evaluate_checks(step, tmp_path / "work")
+    evaluate_checks(step, tmp_path / "work")
     assert {c.name: c.pass_ for c in step.checks} == dict.fromkeys(CHECKS["2_train"], True)
     assert next(c for c in step.checks if c.name == "loss_curves_agree").detail["steps"] == 30
 
 
 def test_time_steps_on_cpu_with_the_tiny_shape() -> None:
-    r = bench_gpu.time_steps(device="cpu", lm="tiny", repeats=1, naive_repeats=1, alpha=2)
+    r = time_steps(device="cpu", lm="tiny", repeats=1, naive_repeats=1, alpha=2)
     assert r["device"] == "cpu" and r["bf16"] is False
     assert all(r[k] > 0 for k in ("clean_ms", "mat_fused_ms", "mat_naive_ms"))
     assert r["fused_over_clean"] > 0 and r["lm_parameters"] > 0
