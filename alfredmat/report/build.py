@@ -5,12 +5,15 @@ from __future__ import annotations
 from pathlib import Path
 
 from alfredmat.condition import Condition
+from alfredmat.report.bootstrap import boot_draws
 from alfredmat.report.language import build_language, render_language_markdown
 from alfredmat.report.plots import plot_alpha, plot_noise, plot_sr
-from alfredmat.report.render import render_csv, render_markdown, render_robustness_csv, render_tex
+from alfredmat.report.render import render_markdown
+from alfredmat.report.render_robustness import render_robustness_csv
+from alfredmat.report.render_tables import render_csv, render_tex
 from alfredmat.report.robustness import build_robustness
 from alfredmat.report.runs import SPLITS, ReportError, Run, default_settings, read_run
-from alfredmat.report.stats import Report, adjust_rows, boot_draws, per_type_split, row_stats
+from alfredmat.report.stats import Report, adjust_rows, per_type_split, row_stats
 from alfredmat.util.io import atomic_write_text
 
 FORMATS = ("md", "csv", "tex")

@@ -19,7 +19,7 @@ import numpy as np
 
 from alfredmat.alfred.language_profiles import PROFILE_ORDER
 from alfredmat.alfred.vocab import TASK_TYPES
-from alfredmat.report.render import loss_markdown, profile_delta_markdown
+from alfredmat.report.render_robustness import loss_markdown, profile_delta_markdown
 from alfredmat.report.robustness import Robustness, build_robustness
 from alfredmat.report.runs import SPLIT_NAMES, read_results, read_results_file
 from alfredmat.report.stats import Report

@@ -1,38 +1,26 @@
-"""The report as text: report.md (every table), report.csv and robustness.csv (long form), report.tex."""
+"""report.md: every table of the report as Markdown (Table 3 with its comparisons and detectable differences,
+the settings, MAT's diagnostics, Table 4, SR per task type, the closed-loop subgoal column and the robustness
+section). The long-form csv and the tex table are in render_tables.py, the robustness section's text in
+render_robustness.py."""
 
 from __future__ import annotations
 
-import csv
 import io
 
 from alfredmat.alfred.vocab import INTERACTIONS, TASK_TYPES
 from alfredmat.condition import IMPL_NAMES, Condition
-from alfredmat.report.robustness import Robustness
-from alfredmat.report.runs import SPLIT_NAMES, SPLITS
-from alfredmat.report.stats import (
-    DIAGNOSTICS,
-    LEVEL,
-    POWER,
-    Report,
-    Row,
-    SeedTest,
-    disagree,
-    fmt_p,
-    holm_text,
-    per_type_split,
-    row_diagnostics,
-)
+from alfredmat.report.detectable import POWER
+from alfredmat.report.render_robustness import render_robustness_markdown
+from alfredmat.report.render_tables import method_marks
+from alfredmat.report.runs import DIAGNOSTICS, SPLIT_NAMES, SPLITS
+from alfredmat.report.significance import LEVEL, SeedTest, disagree, fmt_interval, fmt_p, holm_text
+from alfredmat.report.stats import Report, Row, per_type_split, row_diagnostics
 from alfredmat.report.subgoals import render_closed_loop
 
 # The paper's Table 4 (MAT, its own fold, not stated): ground-truth samples and F1 per subgoal type; no Stop row.
 PAPER_TABLE4 = {"PickupObject": (1348, 0.963), "PutObject": (1202, 0.963), "OpenObject": (831, 0.905),
                 "CloseObject": (846, 0.998), "ToggleObjectOn": (361, 0.981), "ToggleObjectOff": (221, 0.998),
                 "SliceObject": (110, 0.890)}
-
-
-def _marks(c: Condition) -> tuple[str, str, str, str]:
-    mat = "✓" if not c.baseline and c.optimizer in ("mat", "reference") else ""
-    return (mat,) + tuple("✓" if x in c.perturb.split(",") else "" for x in "lgs")  # type: ignore[return-value]
 
 
 def render_markdown(rep: Report, settings: bool = True) -> str:
@@ -53,14 +41,14 @@ def render_markdown(rep: Report, settings: bool = True) -> str:
         head += [f"{SPLIT_NAMES[s]} SR", f"{SPLIT_NAMES[s]} GC", f"{SPLIT_NAMES[s]} Δ SR", f"{SPLIT_NAMES[s]} Δ GC"]
     out.write("| " + " | ".join(head) + " |\n|" + "---|" * len(head) + "\n")
     for r in rep.rows:
-        cols = [r.condition.label, str(len(r.runs)), *_marks(r.condition), _passes(r.condition)]
+        cols = [r.condition.label, str(len(r.runs)), *method_marks(r.condition), _passes(r.condition)]
         for s in splits:
             for m in ("SR", "GC"):
                 txt = r.cells[s][m].text()
                 cols.append(f"**{txt}**" if r.condition in rep.best.get((s, m), ()) else txt)
             for m in ("SR", "GC"):
                 d = r.delta.get(s, {}).get(m)
-                cols.append(f"{_interval(d)} ({_p_text(rep, r, s, m)})" if d else "—")
+                cols.append(f"{fmt_interval(d)} ({_p_text(rep, r, s, m)})" if d else "—")
         out.write("| " + " | ".join(cols) + " |\n")
     out.write("\nEpisodes: " + ", ".join(f"{SPLIT_NAMES[s]} {n}" for s, n in rep.episodes.items())
               + "; trials: " + ", ".join(f"{SPLIT_NAMES[s]} {n}" for s, n in rep.trials.items()) + "\n")
@@ -84,18 +72,10 @@ def _passes(c: Condition) -> str:
     return "—" if c.baseline else c.impl
 
 
-def _interval(d: tuple[float, float, float, float]) -> str:
-    return f"{100 * d[0]:+.1f} [{100 * d[1]:+.1f}, {100 * d[2]:+.1f}]"
-
-
-def _is_primary(rep: Report, r: Row, split: str, metric: str) -> bool:
-    return rep.primary == (r.condition, split, metric)
-
-
 def _p_text(rep: Report, r: Row, split: str, metric: str) -> str:
     """"p=0.04, Holm 0.80" (✓ when the adjusted p stays below LEVEL), or "p=0.04, primary"."""
     p = r.delta[split][metric][3]
-    if _is_primary(rep, r, split, metric):
+    if rep.is_primary(r, split, metric):
         return f"p={fmt_p(p)}, primary"
     adj = r.adjusted.get(split, {}).get(metric)
     return f"p={fmt_p(p)}, Holm {holm_text(adj[0])}" if adj else f"p={fmt_p(p)}"
@@ -118,7 +98,7 @@ def _primary_markdown(rep: Report) -> str:
     out = io.StringIO()
     out.write(f"## Primary comparison: {cond.label} − {rep.baseline or 'the baseline'}, {SPLIT_NAMES[split]} "
               f"{metric}\n\n")
-    out.write(f"Δ = {_interval(d)} (points; 95% bootstrap interval over seeds and trials), bootstrap p = {fmt_p(d[3])}, "
+    out.write(f"Δ = {fmt_interval(d)} (points; 95% bootstrap interval over seeds and trials), bootstrap p = {fmt_p(d[3])}, "
               "unadjusted (declared before the other comparisons, with `--primary`)")
     if test is not None:
         out.write(f"; seed-level {'paired ' if test.paired else 'Welch '}t-test on the per-seed differences: "
@@ -156,7 +136,7 @@ def _comparisons_markdown(rep: Report) -> str:
     disagreements = []
     for r, s, m in items:
         d, test = r.delta[s][m], r.seed_test.get(s, {}).get(m)
-        if _is_primary(rep, r, s, m):
+        if rep.is_primary(r, s, m):
             holm, adj_seed = "primary (unadjusted)", None
         else:
             adj = r.adjusted.get(s, {}).get(m)
@@ -166,7 +146,7 @@ def _comparisons_markdown(rep: Report) -> str:
         agree = "—" if test is None else ("**disagree**" if disagree(d[3], test) else "agree")
         if test is not None and disagree(d[3], test):
             disagreements.append(f"{r.condition.label}, {SPLIT_NAMES[s]} {m}")
-        out.write(f"| {r.condition.label} | {SPLIT_NAMES[s]} | {m} | {_interval(d)} | {fmt_p(d[3])} | {holm} | "
+        out.write(f"| {r.condition.label} | {SPLIT_NAMES[s]} | {m} | {fmt_interval(d)} | {fmt_p(d[3])} | {holm} | "
                   f"{seed_cols[0]} | {seed_cols[1]} | {agree} |\n")
     if disagreements:
         out.write(f"\n**The bootstrap and the seed-level test disagree** (one below {LEVEL:g}, the other not) on: "
@@ -270,171 +250,3 @@ def _task_type_markdown(rep: Report) -> str:
         out.write(f"| {r.condition.label} | " + " | ".join(
             f"{100 * r.sr_by_type[t]:.1f}" if t in r.sr_by_type else "—" for t in types) + " |\n")
     return out.getvalue()
-
-
-def render_csv(rep: Report) -> str:
-    """Table 3 in long form: one line per (row, split, metric). ci_* and delta_* are the seeds-and-trials
-    bootstrap; seed_* the seed-level t-test; *_holm the Holm-adjusted p over the table's family
-    (`family_size` comparisons; empty for the primary, `primary` = true); impl: fused | naive | -."""
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["method", "perturb", "optimizer", "alpha", "step", "impl", "seeds", "split", "metric", "mean", "std",
-                "ci_lo", "ci_hi", "delta", "delta_lo", "delta_hi", "delta_p", "delta_p_holm", "seed_test", "seed_t",
-                "seed_df", "seed_p", "seed_p_holm", "seed_lo", "seed_hi", "tests_disagree", "primary", "family_size",
-                "delta_se", "mdd", "mdd_seeds_measured", "resampled"])
-    for r in rep.rows:
-        c = r.condition
-        for s, metrics in r.cells.items():
-            for m, cell in metrics.items():
-                d = r.delta.get(s, {}).get(m)
-                adj = r.adjusted.get(s, {}).get(m)
-                test = r.seed_test.get(s, {}).get(m)
-                primary = _is_primary(rep, r, s, m)
-                delta = [f"{x:.6f}" for x in d] if d else ["", "", "", ""]
-                delta.append(f"{adj[0]:.6f}" if adj else "")
-                if test is not None:
-                    delta += ["paired" if test.paired else "welch", f"{test.t:.6f}", f"{test.df:g}", f"{test.p:.6f}",
-                              f"{adj[1]:.6f}" if adj and adj[1] is not None else "", f"{test.lo:.6f}",
-                              f"{test.hi:.6f}", str(disagree(d[3], test)).lower()]
-                else:
-                    delta += [""] * 8
-                delta += [str(primary).lower() if d else "", str(rep.family_size) if d and not primary else ""]
-                det = r.detectable.get(s, {}).get(m)
-                delta += ([f"{det.se:.6f}", f"{det.mdd:.6f}" if det.sized else "", str(det.seeds_measured).lower()]
-                          if det else ["", "", ""])
-                w.writerow([c.label, c.perturb, c.optimizer, c.alpha, c.step, c.impl, cell.n_seeds, s, m,
-                            f"{cell.mean:.6f}", f"{cell.std:.6f}", f"{cell.lo:.6f}", f"{cell.hi:.6f}", *delta,
-                            "seeds,trials"])
-    return buf.getvalue()
-
-
-def render_tex(rep: Report) -> str:
-    """Table 3 as a LaTeX tabular (booktabs)."""
-    splits = [s for s in SPLITS if s in rep.episodes]
-    lines = [r"\begin{tabular}{l" + "c" * 4 + "cc" * len(splits) + "}", r"\toprule",
-             "Method & MAT & $\\delta_l$ & $\\delta_g$ & $\\delta_s$ & "
-             + " & ".join(f"{SPLIT_NAMES[s]} SR & {SPLIT_NAMES[s]} GC" for s in splits) + r" \\", r"\midrule"]
-    for r in rep.rows:
-        cols = [r.condition.label.replace("δ", "$\\delta$").replace("α", "$\\alpha$"),
-                *(x.replace("✓", "\\checkmark") for x in _marks(r.condition))]
-        for s in splits:
-            for m in ("SR", "GC"):
-                cell = r.cells[s][m]
-                txt = f"{100 * cell.mean:.1f} $\\pm$ {100 * cell.std:.1f}"
-                cols.append(f"\\textbf{{{txt}}}" if r.condition in rep.best.get((s, m), ()) else txt)
-        lines.append(" & ".join(cols) + r" \\")
-    lines += [r"\bottomrule", r"\end{tabular}"]
-    return "\n".join(lines) + "\n"
-
-
-def render_robustness_markdown(rob: Robustness) -> str:
-    """The robustness section of report.md."""
-    out = io.StringIO()
-    out.write("\n## Robustness: SR and GC under perception noise, %\n\n")
-    out.write("`alfredmat eval --perception P` (docs/evaluation.md, \"Perception noise\"): the controller acts on "
-              "the map of a noisy perception model, the world judges the true state. mean ± std over seeds "
-              "[95% bootstrap interval, seeds and trials]; Δ = difference to HLSM under the same profile on the same "
-              "episodes (trials paired, seeds paired where both sides ran the same seeds) [95% interval] (bootstrap "
-              "p, Holm-adjusted over the fold's table, ✓ below 0.05 after it; seeds p = the seed-level t-test, "
-              "`disagree` when one is below 0.05 and the other not). Each fold's Δ table is one family, each "
-              "fold's Δ-loss table another; all of them exploratory.\n\n")
-    out.write("| profile | objects in view missed | detections mislabelled | false detections / episode | "
-              "mean depth shift (m) |\n|---|---|---|---|---|\n")
-    for prof in rob.profiles:
-        n = rob.noise.get(prof, {})
-        cells = [f"{100 * n['missed_fraction']:.1f} %" if "missed_fraction" in n else ("0" if prof == "oracle" else "—"),
-                 f"{100 * n['confused_fraction']:.1f} %" if "confused_fraction" in n else ("0" if prof == "oracle" else "—"),
-                 f"{n['spurious_per_episode']:.2f}" if "spurious_per_episode" in n else ("0" if prof == "oracle" else "—"),
-                 f"{n['depth_shift_m_mean']:.3f}" if "depth_shift_m_mean" in n else ("0" if prof == "oracle" else "—")]
-        out.write(f"| {prof} | " + " | ".join(cells) + " |\n")
-    for split in rob.splits:
-        out.write(profile_delta_markdown(rob, split))
-        out.write(loss_markdown(rob, split, "What the noise cost", "oracle", (
-            ", and Δ loss = the row's loss − HLSM's loss at the same profile [95% interval] (p): **negative = the "
-            "row degrades less than HLSM**")))
-    return out.getvalue()
-
-
-def fmt_delta(d: tuple[float, float, float, float], adj: tuple[float, float | None] | None = None,
-               test: SeedTest | None = None) -> str:
-    """`Δ [lo, hi] (p=…, Holm …; seeds p=…)`, ✓ where the Holm-adjusted p stays below LEVEL."""
-    holm = f", Holm {holm_text(adj[0])}" if adj else ""
-    seeds = f"; seeds p={fmt_p(test.p)}{' (disagree)' if disagree(d[3], test) else ''}" if test is not None else ""
-    return f"{_interval(d)} (p={fmt_p(d[3])}{holm}{seeds})"
-
-
-def profile_delta_markdown(rob: Robustness, split: str) -> str:
-    """One fold's table of SR / GC per row and profile with Δ to HLSM under the same profile, and its counts."""
-    out = io.StringIO()
-    out.write(f"\n### {SPLIT_NAMES[split]}\n\n| method | profile | seeds | SR | GC | Δ SR | Δ GC |\n"
-              "|---|---|---|---|---|---|---|\n")
-    for i, row in enumerate(rob.rows):
-        for prof in rob.profiles:
-            k = (split, prof, i)
-            c = rob.cells.get(k)
-            if c is None:
-                continue
-            d = rob.delta.get(k, {})
-            ds = [fmt_delta(d[m], rob.adjusted.get(k, {}).get(m), rob.seed.get(k, {}).get(m)) if m in d else "—"
-                  for m in ("SR", "GC")]
-            out.write(f"| {row.condition.label} | {prof} | {c['SR'].n_seeds} | {c['SR'].text()} | "
-                      f"{c['GC'].text()} | {ds[0]} | {ds[1]} |\n")
-    counts = ", ".join(f"{p} {rob.episodes[(split, p)]}" for p in rob.profiles if (split, p) in rob.episodes)
-    out.write(f"\nEpisodes per profile: {counts}; family: {rob.family_size(split)} comparisons\n")
-    return out.getvalue()
-
-
-def loss_markdown(rob: Robustness, split: str, title: str, reference: str, reading: str) -> str:
-    """What the profile cost each row (reference − profile), and that loss against HLSM's; "" without losses.
-    `title` and `reference` word the heading, `reading` the intro's end, for the kind of profile."""
-    keys = [(prof, i) for i in range(len(rob.rows)) for prof in rob.profiles if (split, prof, i) in rob.loss]
-    if not keys:
-        return ""
-    out = io.StringIO()
-    out.write(f"\n#### {title}, {SPLIT_NAMES[split]}: {reference} − profile, points\n\n"
-              f"The row's own loss on the same episodes and seeds (mean ± std over seeds [95% interval]){reading}. "
-              f"Family: {rob.family_size(split, loss=True)} comparisons.\n\n"
-              "| method | profile | seeds | SR lost | GC lost | Δ SR lost vs HLSM | Δ GC lost vs HLSM |\n"
-              "|---|---|---|---|---|---|---|\n")
-    for prof, i in keys:
-        k = (split, prof, i)
-        c, d = rob.loss[k], rob.loss_delta.get(k, {})
-        ds = [fmt_delta(d[m], rob.loss_adjusted.get(k, {}).get(m), rob.loss_seed.get(k, {}).get(m)) if m in d
-              else "—" for m in ("SR", "GC")]
-        out.write(f"| {rob.rows[i].condition.label} | {prof} | {c['SR'].n_seeds} | {c['SR'].text()} | "
-                  f"{c['GC'].text()} | {ds[0]} | {ds[1]} |\n")
-    return out.getvalue()
-
-
-def render_robustness_csv(rob: Robustness) -> str:
-    """robustness.csv: one line per (row, split, profile, metric); *_holm over the fold's Δ (or Δ-loss) table."""
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["method", "perturb", "optimizer", "alpha", "split", "profile", "metric", "seeds", "mean", "std",
-                "ci_lo", "ci_hi", "delta", "delta_lo", "delta_hi", "delta_p",
-                "delta_p_holm", "seed_p", "seed_p_holm", "loss_delta_p_holm", "loss_seed_p", "loss_seed_p_holm", "impl",
-                "loss", "loss_lo", "loss_hi", "loss_delta", "loss_delta_lo", "loss_delta_hi", "loss_delta_p"])
-    for (split, prof, i), cells in rob.cells.items():
-        c = rob.rows[i].condition
-        for m, cell in cells.items():
-            d = rob.delta.get((split, prof, i), {}).get(m)
-            loss = rob.loss.get((split, prof, i), {}).get(m)
-            ld = rob.loss_delta.get((split, prof, i), {}).get(m)
-            k = (split, prof, i)
-            w.writerow([c.label, c.perturb, c.optimizer, c.alpha, split, prof, m, cell.n_seeds, f"{cell.mean:.6f}",
-                        f"{cell.std:.6f}", f"{cell.lo:.6f}", f"{cell.hi:.6f}",
-                        *([f"{x:.6f}" for x in d] if d else [""] * 4),
-                        *_adjusted_cols(rob.adjusted.get(k, {}).get(m), rob.seed.get(k, {}).get(m)),
-                        *_adjusted_cols(rob.loss_adjusted.get(k, {}).get(m), rob.loss_seed.get(k, {}).get(m)),
-                        c.impl,
-                        *([f"{x:.6f}" for x in (loss.mean, loss.lo, loss.hi)] if loss else [""] * 3),
-                        *([f"{x:.6f}" for x in ld] if ld else [""] * 4)])
-    return buf.getvalue()
-
-
-
-
-def _adjusted_cols(adj: tuple[float, float | None] | None, test: SeedTest | None) -> list[str]:
-    """Holm p, seed-test p, its Holm p ("" where absent)."""
-    return [f"{adj[0]:.6f}" if adj else "", f"{test.p:.6f}" if test else "",
-            f"{adj[1]:.6f}" if adj and adj[1] is not None else ""]

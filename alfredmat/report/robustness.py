@@ -22,18 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from alfredmat.alfred.perception import PROFILE_ORDER
+from alfredmat.report.bootstrap import Cell, boot_draws, cells_of, paired_delta
 from alfredmat.report.runs import SPLITS, Run, SplitOutcome, profile_dirs, read_results, read_results_file
-from alfredmat.report.stats import (
-    Cell,
-    Report,
-    Row,
-    SeedTest,
-    adjust_family,
-    boot_draws,
-    cells_of,
-    paired_delta,
-    seed_tests,
-)
+from alfredmat.report.significance import SeedTest, adjust_family, seed_tests
+from alfredmat.report.stats import Report, Row
 
 NOISE_KEYS = ("missed_fraction", "confused_fraction", "spurious_per_episode", "depth_shift_m_mean")
 
