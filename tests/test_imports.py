@@ -216,3 +216,23 @@ def test_the_library_has_no_script_entry_points() -> None:
             if isinstance(node, ast.If) and "__main__" in ast.unparse(node.test) and "__name__" in ast.unparse(node.test):
                 found.append(f"{f.relative_to(PACKAGE.parent)}: __main__ guard")
     assert found == []
+
+
+MAX_MODULE_LINES = 400
+MAX_CLI_FUNCTION_LINES = 60
+
+
+def test_no_module_is_over_400_lines() -> None:
+    """A module does one job; past 400 lines it is doing several (issue 28's bound)."""
+    long = {str(f.relative_to(PACKAGE.parent)): n for f in sorted(PACKAGE.rglob("*.py"))
+            if (n := len(f.read_text().splitlines())) > MAX_MODULE_LINES}
+    assert long == {}
+
+
+def test_no_command_line_function_is_over_60_lines() -> None:
+    """cli.py only translates options into a config and calls one job function; a long function there does a
+    job's work (its body counted from `def` to its last line, decorators left out)."""
+    tree = ast.parse((PACKAGE / "cli.py").read_text())
+    long = {n.name: n.end_lineno - n.lineno + 1 for n in ast.walk(tree)
+            if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef) and n.end_lineno - n.lineno + 1 > MAX_CLI_FUNCTION_LINES}
+    assert long == {}
