@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, get_args
 
 from alfredmat.adversarial_config import STEPS, AdversarialConfig
 from alfredmat.condition import Condition
@@ -15,7 +15,7 @@ from alfredmat.util.options import CONFIG_ONLY, flag
 
 Launcher = Literal["local", "submitit"]
 Cluster = Literal["slurm", "local"]
-CLUSTERS: tuple[str, ...] = ("slurm", "local")
+CLUSTERS: tuple[str, ...] = get_args(Cluster)
 
 
 @dataclass(frozen=True)
@@ -151,8 +151,6 @@ class SubmititConfig:
         if extra:
             params["slurm_additional_parameters"] = extra
         return params
-
-
 
 
 def parse_slurm_options(items: list[str]) -> tuple[tuple[str, str], ...]:

@@ -19,7 +19,7 @@ import numpy as np
 
 from alfredmat.alfred.language_profiles import PROFILE_ORDER
 from alfredmat.alfred.vocab import TASK_TYPES
-from alfredmat.report.render_robustness import loss_markdown, profile_delta_markdown
+from alfredmat.report.render_robustness import DELTA_LEGEND, loss_markdown, profile_delta_markdown
 from alfredmat.report.robustness import Robustness, build_robustness
 from alfredmat.report.runs import SPLIT_NAMES, read_results, read_results_file
 from alfredmat.report.stats import Report
@@ -111,13 +111,8 @@ def render_language_markdown(rob: LanguageTable) -> str:
     out = io.StringIO()
     out.write("\n## Language: SR and GC under reworded instructions, %\n\n")
     out.write("`alfredmat eval --language P` (docs/evaluation.md, \"Language profiles\"): the controller reads a "
-              "changed goal instruction, the world and the goal conditions are the trial's. mean ± std over seeds "
-              "[95% bootstrap interval, seeds and trials]; Δ = difference to HLSM under the same profile on the same "
-              "episodes (trials paired, seeds paired where both sides ran the same seeds) [95% interval] (bootstrap "
-              "p, Holm-adjusted over the fold's table, ✓ below 0.05 after it; seeds p = the seed-level t-test, "
-              "`disagree` when one is below 0.05 and the other not). Each fold's Δ table is one family, each "
-              "fold's Δ-loss table another; all of them exploratory.\n\n"
-              "| profile | episodes whose instruction changed |\n|---|---|\n")
+              "changed goal instruction, the world and the goal conditions are the trial's. " + DELTA_LEGEND
+              + "| profile | episodes whose instruction changed |\n|---|---|\n")
     for prof in rob.profiles:
         out.write(f"| {prof} | {100 * rob.noise.get(prof, {}).get('changed_fraction', 0.0):.1f} % |\n")
     for split in rob.splits:

@@ -10,18 +10,20 @@ from alfredmat.report.robustness import Robustness
 from alfredmat.report.runs import SPLIT_NAMES
 from alfredmat.report.significance import SeedTest, disagree, fmt_interval, fmt_p, holm_text
 
+# How the profile tables of the robustness and language sections read (the same statistics in both).
+DELTA_LEGEND = ("mean ± std over seeds [95% bootstrap interval, seeds and trials]; Δ = difference to HLSM under the "
+                "same profile on the same episodes (trials paired, seeds paired where both sides ran the same seeds) "
+                "[95% interval] (bootstrap p, Holm-adjusted over the fold's table, ✓ below 0.05 after it; seeds p = "
+                "the seed-level t-test, `disagree` when one is below 0.05 and the other not). Each fold's Δ table is "
+                "one family, each fold's Δ-loss table another; all of them exploratory.\n\n")
+
 
 def render_robustness_markdown(rob: Robustness) -> str:
     """The robustness section of report.md."""
     out = io.StringIO()
     out.write("\n## Robustness: SR and GC under perception noise, %\n\n")
     out.write("`alfredmat eval --perception P` (docs/evaluation.md, \"Perception noise\"): the controller acts on "
-              "the map of a noisy perception model, the world judges the true state. mean ± std over seeds "
-              "[95% bootstrap interval, seeds and trials]; Δ = difference to HLSM under the same profile on the same "
-              "episodes (trials paired, seeds paired where both sides ran the same seeds) [95% interval] (bootstrap "
-              "p, Holm-adjusted over the fold's table, ✓ below 0.05 after it; seeds p = the seed-level t-test, "
-              "`disagree` when one is below 0.05 and the other not). Each fold's Δ table is one family, each "
-              "fold's Δ-loss table another; all of them exploratory.\n\n")
+              "the map of a noisy perception model, the world judges the true state. " + DELTA_LEGEND)
     out.write("| profile | objects in view missed | detections mislabelled | false detections / episode | "
               "mean depth shift (m) |\n|---|---|---|---|---|\n")
     for prof in rob.profiles:
