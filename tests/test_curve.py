@@ -56,3 +56,30 @@ def test_curve_rows_are_the_checkpoints_own_evaluations(curve_run, tiny_alfred, 
         run_curve(CurveConfig(str(curve_run), str(root), fit_episodes=4, every=2))
     rows = run_curve(CurveConfig(str(curve_run), str(root), fit_episodes=2))  # another fit size is scored again
     assert [r["fit_episodes"] for r in rows] == [2, 2]
+
+
+def test_last_checkpoint_reuses_the_runs_own_evaluation(curve_run, tiny_alfred, tmp_path) -> None:
+    """`--checkpoints last` on an evaluated run (a grid cell) scores only the fit: its row is eval/<split>'s
+    own result and the report reads the fit; an evaluation older than the checkpoint is not taken for it."""
+    import os
+    import shutil
+
+    from alfredmat.evaluate.job import EvalConfig
+    from alfredmat.evaluate.job import run as evaluate
+    from alfredmat.report import read_run
+
+    root, _ = tiny_alfred
+    cell = tmp_path / "cell"
+    shutil.copytree(curve_run, cell, ignore=shutil.ignore_patterns("curve"))
+    own = {s: evaluate(EvalConfig(str(root), s, str(cell / "eval" / s), "model", run=str(cell)))["results"]["all"]
+           for s in ("valid_seen", "valid_unseen")}
+    rows = run_curve(CurveConfig(str(cell), str(root), fit_episodes=4, checkpoints="last"))
+    assert [r["step"] for r in rows] == [6]
+    assert rows[0]["valid_unseen_sr"] == own["valid_unseen"]["success"]["success_rate"]
+    assert not list((cell / "curve").rglob("results.json"))  # nothing evaluated again
+    assert read_run(cell).fit["episodes"] == 4
+    ckpt = cell / "checkpoints" / "step_00000006" / "checkpoint.pt"
+    later = (cell / "eval" / "valid_seen" / "results.json").stat().st_mtime + 60
+    os.utime(ckpt, (later, later))  # the checkpoint now looks newer than the evaluation that read "the last"
+    run_curve(CurveConfig(str(cell), str(root), fit_episodes=4, checkpoints="last"))
+    assert len(list((cell / "curve").rglob("results.json"))) == 2

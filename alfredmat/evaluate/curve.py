@@ -6,7 +6,9 @@ and teacher-forced on a fixed subset of the training split (the first `fit_episo
 shards: how well the model fits what it was trained on). Each checkpoint's evaluations go to
 RUN/curve/step_NNNNNNNN/<split>/ and resume like any `alfredmat eval`; curve.csv and curve.png are
 rewritten from them at the end, so a killed curve continues where it stopped and a checkpoint added by a
-resumed training run is picked up by the next call.
+resumed training run is picked up by the next call. `--checkpoints last` scores the final checkpoint only;
+on a finished grid cell it takes the folds from the cell's own eval/<split>/ (the grid evaluated that
+checkpoint already), so what it adds is the fit that the report's generalisation gaps read.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from alfredmat.evaluate.config import Device, EvalConfig
 from alfredmat.evaluate.records import RESULTS_FILE, RunDir
@@ -45,6 +47,8 @@ class CurveConfig:
         workers: evaluation worker processes.
         device: where the model runs.
         train_shards: the training split's shards (default: the run's own, from its config.toml).
+        checkpoints: all: every checkpoint | last: the final one only (a finished grid cell: its folds are
+            taken from the cell's own eval/<split>/ when those evaluated it, so only the fit is new).
     """
 
     run: str
@@ -54,6 +58,7 @@ class CurveConfig:
     workers: int = field(default=1, metadata=flag(min=1))
     device: Device = "cpu"
     train_shards: str | None = field(default=None, metadata=CONFIG_ONLY)
+    checkpoints: Literal["all", "last"] = "all"
 
     def __post_init__(self) -> None:
         if self.fit_episodes < 0 or self.every < 1 or self.workers < 1:
@@ -96,6 +101,23 @@ def _split_row(data: dict[str, Any], split: str) -> dict[str, float]:
             f"{split}_arg_acc": tf.get("argument_accuracy", float("nan"))}
 
 
+def _runs_own_evaluation(run_dir: Path, split: str, cfg: CurveConfig, checkpoint: Path, last: Path) -> RunDir | None:
+    """RUN/eval/<split> when it is this checkpoint's evaluation as the curve would make it: of the run's last
+    checkpoint (named, or read as the last by an evaluation that finished after it was written), with the
+    same --every, the oracle perception and the original language; None otherwise."""
+    own = RunDir(run_dir / "eval" / split)
+    if checkpoint != last or not (own.path / RESULTS_FILE).is_file():
+        return None
+    done = own.results().get("config", {})
+    named = done.get("checkpoint")  # a step directory or its checkpoint.pt; None: the run's last when it ran,
+    written_after = (own.path / RESULTS_FILE).stat().st_mtime >= (checkpoint / "checkpoint.pt").stat().st_mtime
+    same = checkpoint.name in Path(named).parts if named else written_after  # which is this one if it came after
+    as_curve = (done.get("every") == cfg.every and done.get("policy") == "model" and not done.get("limit")
+                and not done.get("max_subgoals")
+                and done.get("perception", "oracle") == "oracle" and done.get("language", "original") == "original")
+    return own if same and as_curve else None
+
+
 def _check_same_evaluation(evaluation: RunDir, cfg: CurveConfig, checkpoint: Path) -> None:
     """An existing evaluation is reused only when it evaluated this checkpoint with this episode subset."""
     results_file = evaluation.path / RESULTS_FILE
@@ -110,6 +132,16 @@ def read_fit(out: Path) -> dict[str, Any] | None:
     file, an UnreadableFileError naming it when damaged."""
     path = out / FIT_FILE
     return read_json(path, "delete it to score the fit again") if path.is_file() else None
+
+
+def read_run_fit(run_dir: Path) -> dict[str, Any] | None:
+    """The fit of the checkpoint a run's evaluations read (its last): RUN/curve/<last>/fit.json, or RUN/fit.json
+    in a slim copy (`report --archive`); None when it was not scored (`alfredmat curve --checkpoints last`)."""
+    archived = read_fit(run_dir)
+    if archived is not None:
+        return archived
+    pointer = run_dir / "checkpoints" / "last"
+    return read_fit(run_dir / CURVE_DIR / pointer.read_text().strip()) if pointer.is_file() else None
 
 
 def _fit(cfg: CurveConfig, checkpoint: Path, shards: Path, out: Path) -> dict[str, Any]:
@@ -140,6 +172,9 @@ def run(cfg: CurveConfig, progress: Callable[[str], Any] | None = None) -> list[
         raise FileNotFoundError(f"{run_dir}: no checkpoints in {run_dir / 'checkpoints'}")
     shards = Path(cfg.train_shards or training_config(run_dir).data.shards)
     per_epoch = steps_per_epoch(run_dir, shards)
+    last = checkpoints[-1][1]
+    if cfg.checkpoints == "last":
+        checkpoints = checkpoints[-1:]
     rows = []
     for step, ckpt in checkpoints:
         out = run_dir / CURVE_DIR / ckpt.name
@@ -148,7 +183,11 @@ def run(cfg: CurveConfig, progress: Callable[[str], Any] | None = None) -> list[
             if progress:
                 progress(f"step {step}: {split}")
             evaluation = RunDir(out / split)
-            if (evaluation.path / RESULTS_FILE).is_file():
+            own = None if (evaluation.path / RESULTS_FILE).is_file() else _runs_own_evaluation(
+                run_dir, split, cfg, ckpt, last)
+            if own is not None:
+                evaluation = own
+            elif (evaluation.path / RESULTS_FILE).is_file():
                 _check_same_evaluation(evaluation, cfg, ckpt)
             else:
                 job.run(EvalConfig(cfg.alfred_root, split, str(out / split), "model", run=str(run_dir),

@@ -17,6 +17,7 @@ import json
 import shutil
 from pathlib import Path
 
+from alfredmat.evaluate.curve import FIT_FILE, read_run_fit
 from alfredmat.evaluate.records import RunDir
 from alfredmat.util.errors import read_json
 from alfredmat.util.io import atomic_write_text
@@ -80,6 +81,9 @@ def archive_run(run_dir: Path, dest: Path, diagnostics: dict[str, float]) -> Pat
     if (run_dir / "metrics.jsonl").is_file():
         curve = training_curve(read_jsonl(run_dir / "metrics.jsonl"))
         atomic_write_text(target / CURVE_FILE, json.dumps(curve, separators=(",", ":")) + "\n")
+    fit = read_run_fit(run_dir)
+    if fit is not None:
+        atomic_write_text(target / FIT_FILE, json.dumps(fit, indent=1) + "\n")
     if diagnostics:
         atomic_write_text(target / DIAGNOSTICS_FILE, json.dumps(
             {"source": "metrics.jsonl, mean over the last 10% of steps", **diagnostics}, indent=1) + "\n")

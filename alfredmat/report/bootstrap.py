@@ -145,3 +145,45 @@ def paired_delta(runs: list[Run], base: list[Run], split: str, keys: list,
         p = min(1.0, 2 * min((boot <= 0).mean(), (boot >= 0).mean()))
         out[name] = (point, float(lo), float(hi), float(p))
     return out
+
+
+def _fold_replicates(runs: list[Run], split: str, keys: list, draws: Draws, stream: int) -> dict[str, np.ndarray]:
+    """(replicates,) SR and pooled GC of one row on one fold, its seeds drawn by `stream`."""
+    s, c, t = episode_matrix(runs, split, keys)
+    return {"SR": _resampled(s, draws, stream) / np.maximum(_count(draws, np.ones(len(keys))), 1),
+            "GC": _resampled(c, draws, stream) / np.maximum(_count(draws, t[0]), 1)}
+
+
+def _fold_point(runs: list[Run], split: str, keys: list) -> dict[str, float]:
+    s, c, t = episode_matrix(runs, split, keys)
+    return {"SR": float(s.mean()), "GC": float(c.mean(0).sum() / max(t[0].sum(), 1))}
+
+
+def fold_gap(runs: list[Run], base: list[Run] | None, keys: dict[str, list], draws: dict[str, Draws],
+             folds: tuple[str, str] = ("valid_seen", "valid_unseen")) -> tuple[dict, dict]:
+    """The row's first-fold − second-fold SR and GC, (gap, lo, hi), and the same gap minus the baseline's,
+    (Δ, lo, hi, two-sided p); the second dict is empty without a baseline.
+
+    One trained model is scored on both folds, so each replicate draws the seeds once for both (the same
+    stream) and each fold's trials from its own draws (the folds hold different trials). Against the
+    baseline, trials are paired within each fold and seeds as in `paired_delta`.
+    """
+    first, second = folds
+    runs = sorted(runs, key=lambda r: r.seed)
+    point = {m: _fold_point(runs, first, keys[first])[m] - _fold_point(runs, second, keys[second])[m]
+             for m in ("SR", "GC")}
+    a, b = (_fold_replicates(runs, f, keys[f], draws[f], 1) for f in folds)
+    gap = {m: (point[m], *map(float, np.percentile(a[m] - b[m], [2.5, 97.5]))) for m in point}
+    if base is None or base is runs or sorted(base, key=lambda r: r.seed) == runs:
+        return gap, {}
+    stream = 1 if seeds_paired(runs, base) else 2
+    base = sorted(base, key=lambda r: r.seed)
+    ba, bb = (_fold_replicates(base, f, keys[f], draws[f], stream) for f in folds)
+    delta = {}
+    for m in point:
+        base_point = _fold_point(base, first, keys[first])[m] - _fold_point(base, second, keys[second])[m]
+        boot = (a[m] - b[m]) - (ba[m] - bb[m])
+        lo, hi = np.percentile(boot, [2.5, 97.5])
+        p = min(1.0, 2 * min((boot <= 0).mean(), (boot >= 0).mean()))
+        delta[m] = (point[m] - base_point, float(lo), float(hi), float(p))
+    return gap, delta

@@ -6,9 +6,11 @@ from pathlib import Path
 
 from alfredmat.condition import Condition
 from alfredmat.report.bootstrap import boot_draws
+from alfredmat.report.gaps import build_gaps
 from alfredmat.report.language import build_language, render_language_markdown
 from alfredmat.report.plots import plot_alpha, plot_noise, plot_sr
 from alfredmat.report.render import render_markdown
+from alfredmat.report.render_gaps import render_gaps_csv
 from alfredmat.report.render_robustness import render_robustness_csv
 from alfredmat.report.render_tables import render_csv, render_tex
 from alfredmat.report.robustness import build_robustness
@@ -90,6 +92,8 @@ def build_report(run_dirs: list[str | Path], baseline: str | None = None, primar
     rep = Report(rows, {s: len(keys[s]) for s in splits}, best, shared, [k for k, v in values.items() if len(v) > 1],
                  skipped, baseline=base_cond.label if base_cond is not None else "", primary=first, family_size=family,
                  trials={s: d.n_trials for s, d in draws.items()})
+    rep.gaps = build_gaps([(c.label, groups[c]) for c in sorted(groups, key=_sort_key)], base, rep.baseline,
+                          keys, draws)
     rep.robustness = build_robustness(rep)
     rep.language = build_language(rep)
     return rep
@@ -119,6 +123,9 @@ def write_report(rep: Report, out: str | Path, formats: tuple[str, ...] = FORMAT
     for name, plot in (("sr.png", plot_sr), ("alpha.png", plot_alpha)):
         if plot(rep, out / name):
             written.append(out / name)
+    if rep.gaps is not None and "csv" in formats:
+        atomic_write_text(out / "gaps.csv", render_gaps_csv(rep.gaps))
+        written.append(out / "gaps.csv")
     if rep.robustness is not None:
         if "csv" in formats:
             atomic_write_text(out / "robustness.csv", render_robustness_csv(rep.robustness))

@@ -10,6 +10,7 @@ import io
 from alfredmat.alfred.vocab import INTERACTIONS, TASK_TYPES
 from alfredmat.condition import IMPL_NAMES, Condition
 from alfredmat.report.detectable import POWER
+from alfredmat.report.render_gaps import render_gaps_markdown
 from alfredmat.report.render_robustness import render_robustness_markdown
 from alfredmat.report.render_tables import method_marks
 from alfredmat.report.runs import DIAGNOSTICS, SPLIT_NAMES, SPLITS
@@ -54,6 +55,8 @@ def render_markdown(rep: Report, settings: bool = True) -> str:
               + "; trials: " + ", ".join(f"{SPLIT_NAMES[s]} {n}" for s, n in rep.trials.items()) + "\n")
     out.write(_comparisons_markdown(rep))
     out.write(_detectable_markdown(rep))
+    if rep.gaps is not None:
+        out.write(render_gaps_markdown(rep.gaps))
     if settings:
         out.write(_settings_markdown(rep))
         out.write(_diagnostics_markdown(rep))

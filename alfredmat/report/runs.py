@@ -15,6 +15,7 @@ import numpy as np
 
 from alfredmat.condition import Condition
 from alfredmat.defaults import DEFAULT_EPSILON_RATIO
+from alfredmat.evaluate.curve import read_run_fit
 from alfredmat.evaluate.records import RunDir
 from alfredmat.report.archive import read_archived_diagnostics
 from alfredmat.report.subgoals import read_subgoal_results
@@ -41,6 +42,7 @@ class SplitOutcome:
     f1_support: dict[str, int] = field(default_factory=dict)
     # `eval --subgoals` (eval/<split>/subgoals/): subgoal type → (trial, repeat_idx, subgoal_idx) → outcome
     subgoals: dict[str, dict] = field(default_factory=dict)
+    teacher_forced: dict[str, float] = field(default_factory=dict)  # type_accuracy, argument_accuracy
 
 
 @dataclass
@@ -53,6 +55,7 @@ class Run:
     splits: dict[str, SplitOutcome]
     settings: dict[str, str] = field(default_factory=dict)
     diagnostics: dict[str, float] = field(default_factory=dict)  # MAT's, from metrics.jsonl (`read_diagnostics`)
+    fit: dict[str, float] = field(default_factory=dict)  # teacher-forced on training annotations (curve's fit.json)
 
 
 DIAGNOSTICS = ("delta_ratio_l", "delta_ratio_g", "delta_ratio_s", "adv_gain", "kl")
@@ -129,7 +132,12 @@ def read_run(run_dir: str | Path) -> Run:
     archived = None if diagnostics else _archived(run_dir)  # an archived run keeps the figures, not the steps
     if archived:
         diagnostics = {k: float(v) for k, v in archived.items() if k in DIAGNOSTICS or k == "steps"}
-    return Run(str(run_dir), cond, cfg.seed, splits, _settings(raw, run_dir), diagnostics)
+    try:
+        fit = read_run_fit(run_dir) or {}
+    except UnreadableFileError as e:
+        raise ReportError(str(e)) from None
+    fit = {k: float(fit[k]) for k in ("type_accuracy", "argument_accuracy", "episodes") if k in fit}
+    return Run(str(run_dir), cond, cfg.seed, splits, _settings(raw, run_dir), diagnostics, fit)
 
 
 def read_diagnostics(path: Path, tail: float = 0.1) -> dict[str, float]:
@@ -180,6 +188,8 @@ def read_results(path: Path) -> SplitOutcome:
             out.total[key] = float(ep["total_goal_conditions"])
             out.task_type[key] = str(ep.get("type", ""))
     out.f1 = {k: float(v) for k, v in (data.get("per_subgoal_f1") or {}).items()}
+    out.teacher_forced = {k: float(v) for k, v in (data.get("teacher_forced") or {}).items()
+                          if k in ("type_accuracy", "argument_accuracy")}
     try:
         f1 = RunDir(path.parent).f1()
         out.subgoals = read_subgoal_results(path.parent)

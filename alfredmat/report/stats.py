@@ -48,6 +48,7 @@ class Report:
     skipped: list[str] = field(default_factory=list)  # "DIR: reason" for run directories left out
     robustness: Any = None  # robustness.Robustness, set by build_report: the rows under perception noise, if any
     language: Any = None  # the same table over the language profiles (report/language.py), if any
+    gaps: Any = None  # gaps.Gaps: seen − unseen and fit − valid per row, when both folds were evaluated
     baseline: str = ""  # the label of the row every Δ and MDD is against ("" when there is none)
     primary: tuple[Condition, str, str] | None = None  # the declared primary comparison: (row, split, metric)
     family_size: int = 0  # the comparisons of Table 3 adjusted together (all but the primary)
