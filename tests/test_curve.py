@@ -83,3 +83,42 @@ def test_last_checkpoint_reuses_the_runs_own_evaluation(curve_run, tiny_alfred, 
     os.utime(ckpt, (later, later))  # the checkpoint now looks newer than the evaluation that read "the last"
     run_curve(CurveConfig(str(cell), str(root), fit_episodes=4, checkpoints="last"))
     assert len(list((cell / "curve").rglob("results.json"))) == 2
+
+
+def test_a_cell_at_a_checkpoint_reports_as_the_checkpoints_own_run(tiny_alfred, tmp_path) -> None:
+    """tools/cell_at_checkpoint.py: the cell made from epoch 1 of a 2-epoch run reads like a 1-epoch run (its
+    config, its steps' metrics once each, the curve's evaluations and fit); a step inside an epoch is refused."""
+    import importlib.util
+    import sys
+
+    from alfredmat.report import read_run
+    from alfredmat.train import resolve_config
+    from alfredmat.train import run as train
+
+    spec = importlib.util.spec_from_file_location("cell_at_checkpoint", Path(__file__).parents[1] / "tools" / "cell_at_checkpoint.py")
+    tool = importlib.util.module_from_spec(spec)
+    sys.modules["cell_at_checkpoint"] = tool
+    spec.loader.exec_module(tool)
+    root, shards = tiny_alfred
+    annotations = json.loads((shards / "train" / "manifest.json").read_text())["counts"]["annotations"]
+    per_epoch = -(-annotations // 8)
+    long = tmp_path / "long"
+    train(resolve_config(str(long), {"data.shards": str(shards / "train"), "lm.name": "tiny", "epochs": 2,
+                                     "adversarial.perturb": "none", "checkpoint_every": per_epoch,
+                                     "data.batch_size": 8, "progress": False, "seed": 0}))
+    with (long / "metrics.jsonl").open("a") as f:  # a resumed run repeats a step: the later line is kept
+        f.write(json.dumps({"step": 1, "loss": -1.0}) + "\n")
+    run_curve(CurveConfig(str(long), str(root), fit_episodes=4))
+    cell = tool.make_cell(long, per_epoch, tmp_path / "cell")
+    read = read_run(cell)
+    assert read.seed == 0 and read.fit["episodes"] == 4
+    steps = [json.loads(line)["step"] for line in (cell / "metrics.jsonl").read_text().splitlines()]
+    assert steps == list(range(1, per_epoch + 1))
+    assert json.loads((cell / "metrics.jsonl").read_text().splitlines()[0])["loss"] == -1.0
+    cfg = (cell / "config.toml").read_text()
+    assert "epochs = 1\n" in cfg and "max_steps = 0\n" in cfg
+    same = json.loads((long / "curve" / f"step_{per_epoch:08d}" / "valid_unseen" / "results.json").read_text())
+    assert json.loads((cell / "eval" / "valid_unseen" / "results.json").read_text()) == same
+    if per_epoch > 1:
+        with pytest.raises(SystemExit, match="not the end of an epoch"):
+            tool.make_cell(long, 1, tmp_path / "other")

@@ -97,6 +97,22 @@ def test_resume_continues_exactly(tmp_path, synthetic_shards) -> None:
         f"step_{s:08d}" for s in (2, 4, 6, 8, 10, 12)]
 
 
+def test_a_longer_runs_checkpoint_at_epoch_e_is_an_e_epoch_runs_final(tmp_path, synthetic_shards) -> None:
+    """Nothing but where to stop depends on `epochs` (data order, rates, dropout): the checkpoint at the end of
+    epoch 1 of a 3-epoch run equals the final checkpoint of a 1-epoch run, weights and Adam state, MAT acting.
+    The regime's seed-0 cells at the budget are the curve runs' checkpoints on this ground."""
+    kw = {"data.batch_size": 3, "adversarial.alpha": 2, "model.dropout": 0.1, "lm.tiny.dropout": 0.1,
+          "checkpoint_every": 3}  # 18 annotations / 3 = 6 steps an epoch
+    run(_cfg(tmp_path / "long", synthetic_shards, epochs=3, **kw))
+    run(_cfg(tmp_path / "short", synthetic_shards, epochs=1, **kw))
+    long = read_checkpoint(tmp_path / "long" / "checkpoints" / "step_00000006")
+    short = read_checkpoint(tmp_path / "short")
+    assert short["progress"] == long["progress"] == {"step": 6, "epoch": 1, "batch_in_epoch": 0}
+    assert all(torch.equal(long["model"][k], short["model"][k]) for k in short["model"])
+    flat = lambda opt: [v for st in opt["state"].values() for v in st.values() if torch.is_tensor(v)]
+    assert all(torch.equal(a, b) for a, b in zip(flat(long["optimizer"]), flat(short["optimizer"])))
+
+
 def test_checkpoint_rebuilds_model_alone(tmp_path, synthetic_shards) -> None:
     run(_cfg(tmp_path / "r", synthetic_shards, max_steps=2, **{"adversarial.perturb": ()}))
     saved = tomllib.loads((tmp_path / "r" / "config.toml").read_text())
