@@ -18,10 +18,13 @@ def render_gaps_markdown(gaps: Gaps) -> str:
     out = io.StringIO()
     out.write("\n## Generalisation gaps\n\n")
     out.write("valid_seen − valid_unseen of the same models, in points [95% bootstrap interval: seeds drawn once "
-              "for both folds, each fold's trials drawn on their own]; Δ gap = the row's gap − the gap of "
-              f"{gaps.baseline or 'the baseline'} [95% interval, trials paired in each fold, seeds paired where "
-              "both ran the same] (two-sided bootstrap p; Holm over the table's "
-              f"{gaps.family_size} Δ-gap comparisons, ✓ below {LEVEL:g}). A negative Δ gap: the row narrows it.\n\n")
+              "for both folds, each fold's trials drawn on their own]")
+    if gaps.family_size:
+        out.write(f"; Δ gap = the row's gap − the gap of {gaps.baseline or 'the baseline'} [95% interval, trials "
+                  "paired in each fold, seeds paired where both ran the same] (two-sided bootstrap p; Holm over the "
+                  f"table's {gaps.family_size} Δ-gap comparisons, ✓ below {LEVEL:g}). A negative Δ gap: the row "
+                  "narrows it")
+    out.write(".\n\n")
     out.write("| method | seeds | seen − unseen SR | seen − unseen GC | Δ gap SR | Δ gap GC |\n|---|---|---|---|---|---|\n")
     for r in gaps.rows:
         cols = [r.label, str(len(r.seeds)), _gap_text(r.folds["SR"]), _gap_text(r.folds["GC"])]

@@ -72,7 +72,8 @@ def build_robustness(rep: Report, dirs: Callable[[str], dict[str, Path]] = profi
     for i, row in enumerate(rep.rows):
         for j, r in enumerate(row.runs):
             found[(i, j)] = dirs(r.path)
-    names = set().union(*found.values()) if found else set()
+    # a profile counts once one of its evaluations has finished (one still running has no results.json yet)
+    names = {p for d in found.values() for p, path in d.items() if any((path / s / "results.json").is_file() for s in SPLITS)}
     if names <= {reference}:
         return None
     profiles = _order(names, order)
