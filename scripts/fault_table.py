@@ -24,6 +24,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from alfredmat.evaluate.records import RunDir
+
 REPO = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "alfredmat"]
 WORK = ["/nonexistent"]  # the scratch directory, written as $WORK in the table
@@ -64,7 +66,7 @@ def records(eval_dir: Path) -> list[str]:
 
 
 def counted(eval_dir: Path) -> int:
-    res = json.loads((eval_dir / "results.json").read_text())
+    res = RunDir(eval_dir).results()
     return res["results"]["all"]["success"]["num_evals"] + len(res["errors"])
 
 

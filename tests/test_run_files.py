@@ -132,6 +132,17 @@ def test_a_damaged_cell_record_is_one_line_naming_it(tmp_path: Path) -> None:
     _one_line_naming(err, "cell.json")
 
 
+def test_a_damaged_grid_record_is_one_line_naming_it(tmp_path: Path) -> None:
+    from alfredmat.grid.cells import read_grid_record, read_grid_status
+
+    assert read_grid_record(tmp_path) == {} and read_grid_status(tmp_path) == {}
+    for name, reader in (("grid.json", read_grid_record), ("status.json", read_grid_status)):
+        (tmp_path / name).write_text('{"cells": [')
+        with pytest.raises(UnreadableFileError) as err:
+            reader(tmp_path)
+        _one_line_naming(err, name)
+
+
 def test_a_damaged_manifest_is_one_line_naming_it(tmp_path: Path) -> None:
     """The shard manifest's one reader (Manifest.read) serves the evaluation's inputs and the curve too."""
     from alfredmat.evaluate.curve import steps_per_epoch
@@ -168,10 +179,11 @@ def test_a_damaged_fit_record_is_one_line_naming_it(tmp_path: Path) -> None:
 
 
 # --- no module reads a run file raw -----------------------------------------------------------------------------
-RUN_FILES = ("results.json", "cell.json", "manifest.json", "fit.json", "f1.json", "diagnostics.json")
+RUN_FILES = ("results.json", "cell.json", "manifest.json", "fit.json", "f1.json", "diagnostics.json", "grid.json",
+             "status.json")
 # the owners' names for them (a raw read through the name is one too)
 RUN_FILE_NAMES = {"RESULTS_FILE", "SUBGOAL_RESULTS", "F1_FILE", "CELL_FILE", "MANIFEST_FILE", "FIT_FILE",
-                  "DIAGNOSTICS_FILE"}
+                  "DIAGNOSTICS_FILE", "GRID_FILE", "STATUS_FILE"}
 
 
 def _raw_json_read(node: ast.AST) -> bool:
@@ -235,9 +247,6 @@ RAW_JSON_READERS = {
     "alfredmat/alfred/synonyms.py": "ALFRED's traj_data.json and the class list",
     "alfredmat/alfred/inventory.py": "the static-object inventory (its own reader, `Inventory.load`)",
     "alfredmat/evaluate/inputs.py": "ALFRED's layouts (gen/layouts/FloorPlanN-openable.json)",
-    "alfredmat/preprocess/run.py": "a preprocess in progress's per-chunk records",
-    "alfredmat/grid/local.py": "the grid's grid.json and status.json",
-    "alfredmat/grid/scheduler.py": "the grid's grid.json (its jobs) and status.json",
 }
 
 

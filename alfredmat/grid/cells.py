@@ -198,6 +198,23 @@ def write_cell_record(run: Path, status: str, error: str, seconds: float, spec: 
                                                   indent=1) + "\n")
 
 
+GRID_FILE, STATUS_FILE = "grid.json", "status.json"
+
+
+def read_grid_record(out: Path) -> dict:
+    """OUT/grid.json (every invocation, the cells, the submitit jobs), {} before the first; the one reader of
+    that file. A damaged one is an UnreadableFileError naming it."""
+    path = out / GRID_FILE
+    return read_json(path, "move it aside and run the grid again: the cells' states are read from their files") \
+        if path.is_file() else {}
+
+
+def read_grid_status(out: Path) -> dict:
+    """OUT/status.json (cell → state when a grid last ended), {} before the first; the one reader of that file."""
+    path = out / STATUS_FILE
+    return read_json(path, "delete it: it is rewritten when the grid ends") if path.is_file() else {}
+
+
 def read_cell_record(run: Path) -> dict:
     """RUN/cell.json, {} before the chain first ended; the one reader of that file (the launchers' `cell_state`
     and `done_record`). A damaged one is an UnreadableFileError naming it."""

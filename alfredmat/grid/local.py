@@ -27,6 +27,8 @@ from dataclasses import asdict
 from pathlib import Path
 
 from alfredmat.grid.cells import (
+    GRID_FILE,
+    STATUS_FILE,
     CellSpec,
     GridConfig,
     cell_commands,
@@ -34,6 +36,8 @@ from alfredmat.grid.cells import (
     cell_state,
     done_record,
     eval_results,
+    read_grid_record,
+    read_grid_status,
     write_cell_record,
 )
 from alfredmat.grid.table import LiveTable
@@ -122,9 +126,8 @@ def run_grid(cfg: GridConfig) -> dict[str, str]:
     states = {s.name: cell_state(cfg, s) for s in specs}
     with LiveTable(states, cfg.show_table), ThreadPoolExecutor(max_workers=cfg.jobs) as pool:
         results = dict(zip([s.name for s in specs], pool.map(lambda s: run_cell(cfg, s, states), specs)))
-    status = out / "status.json"
-    earlier = json.loads(status.read_text()) if status.is_file() else {}
-    atomic_write_text(status, json.dumps({**earlier, **results}, indent=1) + "\n")
+    earlier = read_grid_status(out)
+    atomic_write_text(out / STATUS_FILE, json.dumps({**earlier, **results}, indent=1) + "\n")
     return results
 
 
@@ -132,8 +135,8 @@ def record_invocation(out: Path, cfg: GridConfig, specs: list[CellSpec], launche
     """grid.json: every invocation's config (and launcher options), and the union of their cells (two
     presets may share a grid directory, and so their common cells, such as the baseline); other keys
     (the submitit launcher's "jobs") are kept."""
-    path = out / "grid.json"
-    prior = json.loads(path.read_text()) if path.is_file() else {}
+    path = out / GRID_FILE
+    prior = read_grid_record(out)
     runs = prior.pop("invocations", [prior.pop("config")] if "config" in prior else [])
     cells = list(dict.fromkeys([*prior.pop("cells", []), *(s.name for s in specs)]))
     this = {**asdict(cfg), **({"launcher": launcher} if launcher else {}), "record": provenance()}

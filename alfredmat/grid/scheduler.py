@@ -29,7 +29,17 @@ import submitit
 from submitit.core.job_environment import JobEnvironment
 from submitit.core.utils import DelayedSubmission, JobPaths
 
-from alfredmat.grid.cells import CellSpec, GridConfig, cell_commands, cell_dir, cell_state
+from alfredmat.grid.cells import (
+    GRID_FILE,
+    STATUS_FILE,
+    CellSpec,
+    GridConfig,
+    cell_commands,
+    cell_dir,
+    cell_state,
+    read_grid_record,
+    read_grid_status,
+)
 from alfredmat.grid.config import SubmititConfig, parse_slurm_options  # noqa: F401 (defined there, torch-free)
 from alfredmat.grid.local import record_invocation, run_cell
 from alfredmat.grid.table import LiveTable
@@ -180,8 +190,7 @@ def make_executor(folder: Path, scfg: SubmititConfig) -> submitit.AutoExecutor:
 
 
 def _read_jobs(out: Path) -> dict[str, dict]:
-    path = out / "grid.json"
-    return dict(json.loads(path.read_text()).get("jobs", {})) if path.is_file() else {}
+    return dict(read_grid_record(out).get("jobs", {}))
 
 
 def _write_jobs(out: Path, jobs: dict[str, dict], statuses: list[CellStatus]) -> None:
@@ -189,12 +198,10 @@ def _write_jobs(out: Path, jobs: dict[str, dict], statuses: list[CellStatus]) ->
     for st in statuses:
         if st.name in jobs:
             jobs[st.name].update(state=st.state, detail=st.detail)
-    path = out / "grid.json"
-    record = json.loads(path.read_text()) if path.is_file() else {}
-    atomic_write_text(path, json.dumps({**record, "jobs": jobs}, indent=1) + "\n")
-    status = out / "status.json"
-    earlier = json.loads(status.read_text()) if status.is_file() else {}
-    atomic_write_text(status, json.dumps({**earlier, **{s.name: s.state for s in statuses}}, indent=1) + "\n")
+    record = read_grid_record(out)
+    atomic_write_text(out / GRID_FILE, json.dumps({**record, "jobs": jobs}, indent=1) + "\n")
+    earlier = read_grid_status(out)
+    atomic_write_text(out / STATUS_FILE, json.dumps({**earlier, **{s.name: s.state for s in statuses}}, indent=1) + "\n")
 
 
 def submit_grid(cfg: GridConfig, scfg: SubmititConfig, echo=print) -> list[CellStatus]:

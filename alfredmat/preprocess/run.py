@@ -27,6 +27,7 @@ from alfredmat.preprocess.config import PreprocessConfig  # defined there (torch
 from alfredmat.preprocess.manifest import Manifest
 from alfredmat.preprocess.schema import SCHEMAS, TABLES, shard_name
 from alfredmat.preprocess.worker import TaskJob, TaskResult, process_task
+from alfredmat.util.errors import read_json
 from alfredmat.util.io import atomic_path, atomic_write_text
 from alfredmat.util.log import get_logger
 from alfredmat.util.progress import progress_bar
@@ -133,7 +134,9 @@ def _chunk_done(out: Path, index: int, digest: str, perception: dict | None) -> 
 
 
 def _read_record(out: Path, index: int) -> dict:
-    return json.loads(_record_path(out, index).read_text())
+    """A chunk's record through the run files' JSON reader (a torn one is an UnreadableFileError, a ValueError:
+    the chunk is redone)."""
+    return read_json(_record_path(out, index))
 
 
 def _write_chunk(out: Path, index: int, results: list[TaskResult], digest: str, perception: dict | None) -> None:
