@@ -34,7 +34,7 @@ class GapRow:
     folds: dict[str, tuple[float, float, float]]  # SR/GC → (seen − unseen, lo, hi)
     vs_base: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)  # (Δ gap, lo, hi, p)
     adjusted: dict[str, float] = field(default_factory=dict)  # SR/GC → Holm-adjusted p of Δ gap
-    # "type vs valid_unseen" → (mean of fit − valid over seeds, lo, hi, seeds scored); lo = hi = mean with one seed
+    # "type vs valid_unseen" → (mean of fit − valid over seeds, lo, hi, seeds scored); lo, hi NaN with one seed
     fit: dict[str, tuple[float, float, float, int]] = field(default_factory=dict)
     fit_values: dict[str, float] = field(default_factory=dict)  # "type fit", "type valid_unseen", ...: seed means
 
@@ -64,7 +64,7 @@ def fit_gaps(runs: list[Run]) -> tuple[dict[str, tuple[float, float, float, int]
             values[f"{name} {fold}"] = float(valid.mean())
             test = seed_test(fit, valid, paired=True)
             mean = float((fit - valid).mean())
-            lo, hi = (test.lo, test.hi) if test is not None else (mean, mean)
+            lo, hi = (test.lo, test.hi) if test is not None else (float("nan"), float("nan"))  # one seed: none
             gaps[f"{name} vs {fold}"] = (mean, lo, hi, len(fit))
     return gaps, values
 

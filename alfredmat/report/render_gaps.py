@@ -49,7 +49,8 @@ def render_gaps_markdown(gaps: Gaps) -> str:
                 cols.append(" / ".join("—" if v is None else f"{v:.3f}" for v in vals))
                 for f in FOLDS:
                     g = r.fit.get(f"{name} vs {f}")
-                    cols.append("—" if g is None else f"{g[0]:+.3f} [{g[1]:+.3f}, {g[2]:+.3f}]")
+                    cols.append("—" if g is None else f"{g[0]:+.3f} [{g[1]:+.3f}, {g[2]:+.3f}]" if g[3] > 1
+                                else f"{g[0]:+.3f} (one seed: no interval)")
             out.write("| " + " | ".join(cols) + " |\n")
     missing = [r.label for r in gaps.rows if not r.fit]
     if missing:
@@ -72,6 +73,7 @@ def render_gaps_csv(gaps: Gaps) -> str:
                         "seeds,trials"])
         for key, (mean, lo, hi, n) in r.fit.items():
             name, fold = key.split(" vs ")
-            w.writerow([r.label, f"{n} scored", f"fit-{fold}", f"{name}_accuracy", f"{mean:.6f}", f"{lo:.6f}", f"{hi:.6f}",
+            bounds = [f"{lo:.6f}", f"{hi:.6f}"] if n > 1 else ["", ""]
+            w.writerow([r.label, f"{n} scored", f"fit-{fold}", f"{name}_accuracy", f"{mean:.6f}", *bounds,
                         *[""] * 6, "seeds"])
     return buf.getvalue()
