@@ -183,12 +183,10 @@ def run(cfg: CurveConfig, progress: Callable[[str], Any] | None = None) -> list[
             if progress:
                 progress(f"step {step}: {split}")
             evaluation = RunDir(out / split)
-            own = None if (evaluation.path / RESULTS_FILE).is_file() else _runs_own_evaluation(
-                run_dir, split, cfg, ckpt, last)
-            if own is not None:
-                evaluation = own
-            elif (evaluation.path / RESULTS_FILE).is_file():
+            if (evaluation.path / RESULTS_FILE).is_file():
                 _check_same_evaluation(evaluation, cfg, ckpt)
+            elif (own := _runs_own_evaluation(run_dir, split, cfg, ckpt, last)) is not None:
+                evaluation = own
             else:
                 job.run(EvalConfig(cfg.alfred_root, split, str(out / split), "model", run=str(run_dir),
                                    checkpoint=str(ckpt), every=cfg.every, device=cfg.device), workers=cfg.workers)

@@ -215,6 +215,11 @@ def read_grid_status(out: Path) -> dict:
     return read_json(path, "delete it: it is rewritten when the grid ends") if path.is_file() else {}
 
 
+def update_grid_status(out: Path, states: dict[str, str]) -> None:
+    """Merge `states` (cell → state) into OUT/status.json, atomically: the cells of other invocations keep theirs."""
+    atomic_write_text(out / STATUS_FILE, json.dumps({**read_grid_status(out), **states}, indent=1) + "\n")
+
+
 def read_cell_record(run: Path) -> dict:
     """RUN/cell.json, {} before the chain first ended; the one reader of that file (the launchers' `cell_state`
     and `done_record`). A damaged one is an UnreadableFileError naming it."""

@@ -28,7 +28,6 @@ from pathlib import Path
 
 from alfredmat.grid.cells import (
     GRID_FILE,
-    STATUS_FILE,
     CellSpec,
     GridConfig,
     cell_commands,
@@ -37,7 +36,7 @@ from alfredmat.grid.cells import (
     done_record,
     eval_results,
     read_grid_record,
-    read_grid_status,
+    update_grid_status,
     write_cell_record,
 )
 from alfredmat.grid.table import LiveTable
@@ -126,8 +125,7 @@ def run_grid(cfg: GridConfig) -> dict[str, str]:
     states = {s.name: cell_state(cfg, s) for s in specs}
     with LiveTable(states, cfg.show_table), ThreadPoolExecutor(max_workers=cfg.jobs) as pool:
         results = dict(zip([s.name for s in specs], pool.map(lambda s: run_cell(cfg, s, states), specs)))
-    earlier = read_grid_status(out)
-    atomic_write_text(out / STATUS_FILE, json.dumps({**earlier, **results}, indent=1) + "\n")
+    update_grid_status(out, results)
     return results
 
 

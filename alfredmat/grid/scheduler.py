@@ -31,14 +31,13 @@ from submitit.core.utils import DelayedSubmission, JobPaths
 
 from alfredmat.grid.cells import (
     GRID_FILE,
-    STATUS_FILE,
     CellSpec,
     GridConfig,
     cell_commands,
     cell_dir,
     cell_state,
     read_grid_record,
-    read_grid_status,
+    update_grid_status,
 )
 from alfredmat.grid.config import SubmititConfig, parse_slurm_options  # noqa: F401 (defined there, torch-free)
 from alfredmat.grid.local import record_invocation, run_cell
@@ -200,8 +199,7 @@ def _write_jobs(out: Path, jobs: dict[str, dict], statuses: list[CellStatus]) ->
             jobs[st.name].update(state=st.state, detail=st.detail)
     record = read_grid_record(out)
     atomic_write_text(out / GRID_FILE, json.dumps({**record, "jobs": jobs}, indent=1) + "\n")
-    earlier = read_grid_status(out)
-    atomic_write_text(out / STATUS_FILE, json.dumps({**earlier, **{s.name: s.state for s in statuses}}, indent=1) + "\n")
+    update_grid_status(out, {s.name: s.state for s in statuses})
 
 
 def submit_grid(cfg: GridConfig, scfg: SubmititConfig, echo=print) -> list[CellStatus]:

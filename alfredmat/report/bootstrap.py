@@ -169,19 +169,21 @@ def fold_gap(runs: list[Run], base: list[Run] | None, keys: dict[str, list], dra
     baseline, trials are paired within each fold and seeds as in `paired_delta`.
     """
     first, second = folds
+    is_base = base is None or base is runs
     runs = sorted(runs, key=lambda r: r.seed)
-    point = {m: _fold_point(runs, first, keys[first])[m] - _fold_point(runs, second, keys[second])[m]
-             for m in ("SR", "GC")}
+    pa, pb = (_fold_point(runs, f, keys[f]) for f in folds)
+    point = {m: pa[m] - pb[m] for m in ("SR", "GC")}
     a, b = (_fold_replicates(runs, f, keys[f], draws[f], 1) for f in folds)
     gap = {m: (point[m], *map(float, np.percentile(a[m] - b[m], [2.5, 97.5]))) for m in point}
-    if base is None or base is runs or sorted(base, key=lambda r: r.seed) == runs:
+    if is_base:
         return gap, {}
     stream = 1 if seeds_paired(runs, base) else 2
     base = sorted(base, key=lambda r: r.seed)
+    bpa, bpb = (_fold_point(base, f, keys[f]) for f in folds)
     ba, bb = (_fold_replicates(base, f, keys[f], draws[f], stream) for f in folds)
     delta = {}
     for m in point:
-        base_point = _fold_point(base, first, keys[first])[m] - _fold_point(base, second, keys[second])[m]
+        base_point = bpa[m] - bpb[m]
         boot = (a[m] - b[m]) - (ba[m] - bb[m])
         lo, hi = np.percentile(boot, [2.5, 97.5])
         p = min(1.0, 2 * min((boot <= 0).mean(), (boot >= 0).mean()))

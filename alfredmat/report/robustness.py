@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from alfredmat.alfred.perception import PROFILE_ORDER
+from alfredmat.evaluate.records import RESULTS_FILE
 from alfredmat.report.bootstrap import Cell, boot_draws, cells_of, paired_delta
 from alfredmat.report.runs import SPLITS, Run, SplitOutcome, profile_dirs, read_results, read_results_file
 from alfredmat.report.significance import SeedTest, adjust_family, seed_tests
@@ -73,7 +74,8 @@ def build_robustness(rep: Report, dirs: Callable[[str], dict[str, Path]] = profi
         for j, r in enumerate(row.runs):
             found[(i, j)] = dirs(r.path)
     # a profile counts once one of its evaluations has finished (one still running has no results.json yet)
-    names = {p for d in found.values() for p, path in d.items() if any((path / s / "results.json").is_file() for s in SPLITS)}
+    names = {p for d in found.values() for p, path in d.items()
+             if any((path / s / RESULTS_FILE).is_file() for s in SPLITS)}
     if names <= {reference}:
         return None
     profiles = _order(names, order)
