@@ -11,16 +11,22 @@ after an interruption keeps what is finished.
 Why this recipe (measured on the 2-core machine, see docs/getting-started.md): a training step's cost
 is the LingUNet mask head over every subgoal of the batch, not the language model, so the compute
 buys a number of episodes seen, and smaller batches turn it into more updates; the frozen MiniLM's
-outputs are cached (no LM backward) and, at the same 400 training episodes, its teacher-forced type
-accuracy on valid_unseen was 0.64 against 0.43 for the from-scratch `tiny` LM. Evaluating a trial's
-three annotations adds little information (they share the scene and the plan) and a failing episode
-runs to ALFRED's 1000-step limit, so the demo evaluates every third episode: one per trial.
+outputs are cached (no LM backward). With 63 training trials, a room kind's whole object pool (9 to 24
+classes) leaves held-out rooms asking for classes no training task named (4 of the 15 valid_unseen
+target classes at seed 0), and unseen SR stalled near 12 % however long HLSM trained; task targets
+from the first 4 classes of each kind's pool (`targets_per_kind`) cover every held-out target, and 4
+epochs give HLSM and MAT unseen SR above 15 %. The two rows train side by side, one process and one
+thread each (`jobs`), so MAT's α + 1 passes set the wall time. Evaluating a trial's three annotations
+adds little information (they share the scene and the plan) and a failing episode runs to ALFRED's
+1000-step limit, so the demo evaluates every third episode: one per trial.
 """
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -37,6 +43,7 @@ class DemoConfig:
         out: directory for the generated data, runs and report.
         scenes: generated rooms; the last quarter is valid_unseen.
         episodes_per_scene: trajectories per room (3 annotations each).
+        targets_per_kind: task targets drawn from the first N pickupable classes of each room kind (see synth).
         seed: seed of the generated data and of training.
         epochs: training epochs per model (passes over the 189 training annotations).
         batch_size: annotations per optimiser step.
@@ -46,14 +53,17 @@ class DemoConfig:
         lm: `--lm` of train: minilm (pretrained, offline package) or tiny (from scratch).
         lm_frozen: keep the LM fixed (its outputs cached: no LM forward after the first epoch).
         eval_every: evaluate every N-th episode of a split (3: one annotation per trial).
-        threads: torch threads (two on the busy 2-core machine: a step 3.5 s, against 0.26 s with one).
+        threads: torch threads per row (two on the busy 2-core machine: a step 3.5 s, against 0.26 s with one).
+        jobs: rows (HLSM, MAT) trained and evaluated side by side, one process each; the rows' results do not
+            depend on it (each process runs the same computation at `threads` threads).
     """
 
     out: str = "demo"
     scenes: int = field(default=12, metadata=CONFIG_ONLY)
     episodes_per_scene: int = field(default=8, metadata=CONFIG_ONLY)
+    targets_per_kind: int = field(default=4, metadata=CONFIG_ONLY)
     seed: int = 0
-    epochs: int = field(default=2, metadata=flag(min=1))
+    epochs: int = field(default=4, metadata=flag(min=1))
     batch_size: int = field(default=2, metadata=CONFIG_ONLY)
     alpha: int = field(default=7, metadata=CONFIG_ONLY)
     lr: float = field(default=1e-3, metadata=CONFIG_ONLY)
@@ -62,10 +72,11 @@ class DemoConfig:
     lm_frozen: bool = field(default=True, metadata=CONFIG_ONLY)
     eval_every: int = field(default=3, metadata=CONFIG_ONLY)
     threads: int = field(default=1, metadata=CONFIG_ONLY)
+    jobs: int = field(default=2, metadata=flag(min=1))
 
     def __post_init__(self) -> None:
-        if min(self.epochs, self.batch_size, self.alpha, self.eval_every, self.threads) < 1:
-            raise ValueError("epochs, batch_size, alpha, eval_every and threads must be at least 1")
+        if min(self.epochs, self.batch_size, self.alpha, self.eval_every, self.threads, self.jobs) < 1:
+            raise ValueError("epochs, batch_size, alpha, eval_every, threads and jobs must be at least 1")
 
 
 def _stage(name: str, log: Callable[[str], None], fn: Callable[[], object]) -> object:
@@ -81,7 +92,8 @@ def train_overrides(cfg: DemoConfig, shards: Path, perturb: str) -> dict:
     return {"data.shards": str(shards / "train"), "lm.name": cfg.lm, "lm.frozen": cfg.lm_frozen,
             "adversarial.perturb": perturb, "adversarial.alpha": cfg.alpha, "epochs": cfg.epochs,
             "data.batch_size": cfg.batch_size, "optim.lr": cfg.lr, "optim.lm_lr": cfg.lm_lr,
-            "optim.lm_warmup_steps": 0, "seed": cfg.seed, "device": "cpu"}
+            "optim.lm_warmup_steps": 0, "seed": cfg.seed, "device": "cpu",
+            "progress": cfg.jobs == 1}  # two rows' progress bars in one terminal would overwrite each other
 
 
 def _train(cfg: DemoConfig, shards: Path, run_dir: Path, perturb: str) -> None:
@@ -100,9 +112,25 @@ def _evaluate(cfg: DemoConfig, root: Path, run_dir: Path, split: str) -> dict:
                                every=cfg.eval_every))
 
 
+def _stderr(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+def _row(cfg: DemoConfig, name: str, perturb: str) -> None:
+    """Train one row and evaluate it on both folds (run in its own process; its stages log to stderr)."""
+    import torch
+
+    torch.set_num_threads(cfg.threads)
+    out = Path(cfg.out)
+    run_dir = out / "runs" / name
+    _stage(f"train {name}", _stderr, lambda: _train(cfg, out / "shards", run_dir, perturb))
+    for split in ("valid_seen", "valid_unseen"):
+        _stage(f"eval {name} {split}", _stderr, lambda s=split: _evaluate(cfg, out / "alfred", run_dir, s))
+
+
 def run(cfg: DemoConfig, log: Callable[[str], None] = print) -> dict:
     """Run every stage; returns the report's files and the headline numbers."""
-    import torch
+    import multiprocessing
 
     from alfredmat.preprocess.run import PreprocessConfig
     from alfredmat.preprocess.run import run as preprocess
@@ -113,16 +141,20 @@ def run(cfg: DemoConfig, log: Callable[[str], None] = print) -> dict:
     out = Path(cfg.out)
     root, shards, runs = out / "alfred", out / "shards", out / "runs"
     t0 = time.perf_counter()
-    torch.set_num_threads(cfg.threads)
     marker = root / "synth.json"  # written first as "being written", last as the summary
     if not marker.is_file() or "being written" in marker.read_text():
-        _stage("synth", log, lambda: synth(SynthConfig(root, cfg.scenes, cfg.episodes_per_scene, cfg.seed)))
+        _stage("synth", log, lambda: synth(SynthConfig(root, cfg.scenes, cfg.episodes_per_scene, cfg.seed,
+                                                            cfg.targets_per_kind)))
     _stage("preprocess", log, lambda: preprocess(PreprocessConfig(str(root), str(shards), show_progress=False)))
     cells = {"hlsm": "none", f"mat-a{cfg.alpha}": "l,g,s"}
-    for name, perturb in cells.items():
-        _stage(f"train {name}", log, lambda n=name, p=perturb: _train(cfg, shards, runs / n, p))
-        for split in ("valid_seen", "valid_unseen"):
-            _stage(f"eval {name} {split}", log, lambda n=name, s=split: _evaluate(cfg, root, runs / n, s))
+
+    def rows() -> None:
+        context = multiprocessing.get_context("spawn")  # a fresh interpreter per row: no forked torch state
+        with ProcessPoolExecutor(max_workers=min(cfg.jobs, len(cells)), mp_context=context) as pool:
+            for done in [pool.submit(_row, cfg, name, perturb) for name, perturb in cells.items()]:
+                done.result()
+
+    _stage(f"train and evaluate {len(cells)} rows, {min(cfg.jobs, len(cells))} at a time", log, rows)
     run_dirs = [runs / n for n in cells]
 
     def report() -> tuple:

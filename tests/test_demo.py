@@ -23,7 +23,7 @@ def synth_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_demo_config_refuses_nonpositive_sizes() -> None:
-    for field in ("epochs", "batch_size", "alpha", "eval_every", "threads"):
+    for field in ("epochs", "batch_size", "alpha", "eval_every", "threads", "jobs"):
         with pytest.raises(ValueError, match="at least 1"):
             DemoConfig(**{field: 0})
 
@@ -49,3 +49,19 @@ def test_eval_subset_is_one_annotation_per_trial(synth_root: Path) -> None:
         trials = {e["task"] for e in splits[split]}
         picked = select_episodes(AlfredRoot.find(synth_root).episodes(split), DemoConfig().eval_every)
         assert sorted(e.task for e in picked) == sorted(trials), split
+
+
+def test_demo_data_asks_held_out_rooms_only_for_trained_targets(tmp_path: Path) -> None:
+    """The demo's mini-ALFRED (its scenes, episodes, targets_per_kind and seed): every valid_unseen task's
+    object_target was the target of some training task (read from the written traj_data.json files)."""
+    import glob
+
+    from alfredmat.synth.writer import SynthConfig
+    from alfredmat.synth.writer import run as synth
+
+    cfg = DemoConfig()
+    synth(SynthConfig(tmp_path, cfg.scenes, cfg.episodes_per_scene, cfg.seed, cfg.targets_per_kind))
+    targets = {split: {json.loads(Path(f).read_text())["pddl_params"]["object_target"]
+                       for f in glob.glob(str(tmp_path / "data" / "json_2.1.0" / split / "*" / "*" / "traj_data.json"))}
+               for split in ("train", "valid_unseen")}
+    assert targets["valid_unseen"] and targets["valid_unseen"] <= targets["train"]

@@ -244,6 +244,27 @@ def test_unseen_scenes_are_disjoint_from_train(synth_root: Path) -> None:
     assert scenes["valid_seen"] <= scenes["train"]
 
 
+def test_targets_per_kind_limits_targets_and_covers_unseen(tmp_path: Path) -> None:
+    """With targets_per_kind = 4 every task's object_target is one of the first 4 pickupable classes of its room
+    kind's pool (the kind read from the floor-plan number), and valid_unseen asks for no class train never named;
+    the default draws from the whole pool (more classes than that)."""
+    from alfredmat.alfred.vocab import PICKUPABLE
+    from alfredmat.synth.spec import KINDS
+
+    run(SynthConfig(tmp_path / "few", 12, 8, 0, targets_per_kind=4))
+    allowed = {k.base // 100: [c for c in k.pool if c in PICKUPABLE][:4] for k in KINDS}
+    targets: dict[str, set[str]] = defaultdict(set)
+    for path, d in _trajs(tmp_path / "few"):
+        target = d["pddl_params"]["object_target"]
+        assert target in allowed[d["scene"]["scene_num"] // 100], (path, target)
+        targets[Path(path).parts[-4]].add(target)
+    assert targets["valid_unseen"] <= targets["train"]
+    whole = {d["pddl_params"]["object_target"] for _, d in _trajs(_generate(tmp_path / "whole", 12, 8))}
+    assert len(whole) > len(targets["train"] | targets["valid_seen"] | targets["valid_unseen"])
+    with pytest.raises(ValueError, match="targets-per-kind"):
+        SynthConfig(tmp_path / "bad", targets_per_kind=-1)
+
+
 # --- the rest of the toolkit accepts it ------------------------------------------------------------
 def check_preprocess(root: Path, out: Path) -> None:
     """Preprocessing rejects nothing."""

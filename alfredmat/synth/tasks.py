@@ -89,14 +89,16 @@ def _parents(room: Room, actual: str, exclude: set[str]) -> list[str]:
     return sorted({s.cls for s in room.statics if s.receptacle and accepts(s.cls, actual)} - exclude)
 
 
-def candidates(room: Room, task_type: str, sliced: bool) -> list[TaskSpec]:
-    """Every task of a type (and slicing) that this room supports, in a fixed order."""
+def candidates(room: Room, task_type: str, sliced: bool, targets_per_kind: int = 0) -> list[TaskSpec]:
+    """Every task of a type (and slicing) that this room supports, in a fixed order; with
+    `targets_per_kind`, only about the first that many pickupable classes of the room kind's pool."""
     pool = [c for c in room.kind.pool if c in PICKUPABLE]
     have = room.classes()
     if sliced and (task_type not in SLICEABLE_TASKS or "Knife" not in pool
                    or not _host_classes(room, "Knife", set(), closed_ok=False)):
         return []
-    objs = [o for o in pool if o in SLICE_TARGETS] if sliced else pool
+    targets = pool[:targets_per_kind] if targets_per_kind else pool
+    objs = [o for o in targets if o in SLICE_TARGETS] if sliced else targets
     out: list[TaskSpec] = []
     for o in objs:
         act = o + "Sliced" if sliced else o

@@ -41,19 +41,19 @@ def _names(rng: np.random.Generator, room: Room) -> dict[str, str]:
     return {c: f"{c}_{int(rng.integers(2**32)):08x}" for c in classes}
 
 
-def _choose_type(rng: np.random.Generator, room: Room, used: Counter) -> list[str]:
+def _choose_type(rng: np.random.Generator, room: Room, used: Counter, targets_per_kind: int) -> list[str]:
     """Feasible task types, the least generated so far first (ties in random order)."""
-    feasible = [t for t in TASK_TYPES if candidates(room, t, False)]
+    feasible = [t for t in TASK_TYPES if candidates(room, t, False, targets_per_kind)]
     order = rng.permutation(len(feasible))
     return sorted((feasible[int(i)] for i in order), key=lambda t: used[t])
 
 
 def _episode(rng: np.random.Generator, room: Room, used: Counter, sliced_turn: bool,
-             names: dict[str, str]) -> Episode:
+             names: dict[str, str], targets_per_kind: int = 0) -> Episode:
     """One episode of the least-used feasible task type (sliced when it is slicing's turn and possible)."""
-    for tt in _choose_type(rng, room, used):
+    for tt in _choose_type(rng, room, used, targets_per_kind):
         for sliced in ((True, False) if sliced_turn else (False,)):
-            specs = candidates(room, tt, sliced)
+            specs = candidates(room, tt, sliced, targets_per_kind)
             for _ in range(12 if specs else 0):
                 try:
                     return make_episode(rng, room, specs[int(rng.integers(len(specs)))], names)
@@ -132,7 +132,7 @@ def run(cfg: SynthConfig) -> dict[str, Any]:
         trials: set[str] = set()
         for e in range(cfg.episodes_per_scene):
             rng = np.random.default_rng([cfg.seed, 1, s, e])
-            ep = _episode(rng, room, used, sum(used.values()) % 3 == 2, names)
+            ep = _episode(rng, room, used, sum(used.values()) % 3 == 2, names, cfg.targets_per_kind)
             used[ep.spec.task_type] += 1
             trial = _trial_id(rng)
             while trial in trials:
