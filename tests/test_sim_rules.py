@@ -162,3 +162,18 @@ def test_exploration_is_bounded():
     r = runner(observe=True, explore_steps=20)
     out = execute(r, Subgoal("PickupObject", "Television"))
     assert not out.success and out.steps <= 20 and r.failures == 1
+
+
+def test_exploration_looks_level_for_mounted_objects():
+    """A wall cabinet 0.4 m above the camera is out of every view looking down (horizon 30): the opening spin
+    misses it, and exploration finds it only by its level spin (as the mounted microwave of FloorPlan10)."""
+    from alfredmat.sim.state import WorldObject
+
+    w = tiny_world()
+    cabinet = WorldObject("Cabinet|+02.00|+02.00|+02.80", "Cabinet", (2.0, 2.0, 2.8))
+    w.objects[cabinet.object_id] = cabinet
+    r = runner(w, observe=True)
+    r.opening_spin()
+    assert cabinet.object_id not in r.seen.seen and r.world.pose.horizon == 30
+    out = execute(r, Subgoal("OpenObject", "Cabinet"))
+    assert out.object_id == cabinet.object_id and out.steps > 1

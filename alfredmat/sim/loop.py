@@ -101,8 +101,12 @@ def _seen_class(runner: Runner, cls: str) -> bool:
     return runner.seen is not None and any(t == cls for t, _ in runner.seen.seen.values())
 
 
+EXPLORE_HORIZONS = (30, 0)  # a spin looking down at counters and floor, then one level, where mounted objects are
+
+
 def explore(runner: Runner, cls: str) -> None:
-    """Bounded exploration: visit spread-out waypoints, spinning at each, until `cls` is seen."""
+    """Bounded exploration: visit spread-out waypoints, spinning at each (looking down, then level) until
+    `cls` is seen."""
     w, budget = runner.world, runner.steps + runner.limits.explore_steps
     for cell in exploration_waypoints(w.reachable, cell_of(w.pose.x, w.pose.z), runner.limits.explore_waypoints):
         found = path_to_cell(w.reachable, state_of(w.pose), cell)
@@ -110,10 +114,14 @@ def explore(runner: Runner, cls: str) -> None:
             continue
         if not runner.walk(found[1]):
             return
-        for _ in range(3):
-            if _seen_class(runner, cls) or runner.done:
+        for horizon in EXPLORE_HORIZONS:
+            look = look_actions(w.pose.horizon, horizon)
+            if runner.steps + len(look) + 3 > budget or not runner.walk(look):
                 return
-            runner.step("RotateLeft_90")
+            for _ in range(3):  # with the heading it arrived at, all four
+                if _seen_class(runner, cls) or runner.done:
+                    return
+                runner.step("RotateLeft_90")
         if _seen_class(runner, cls):
             return
 
