@@ -116,16 +116,14 @@ def _stderr(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
 
-def _row(cfg: DemoConfig, name: str, perturb: str) -> None:
+def _row(cfg: DemoConfig, root: Path, shards: Path, run_dir: Path, perturb: str) -> None:
     """Train one row and evaluate it on both folds (run in its own process; its stages log to stderr)."""
     import torch
 
     torch.set_num_threads(cfg.threads)
-    out = Path(cfg.out)
-    run_dir = out / "runs" / name
-    _stage(f"train {name}", _stderr, lambda: _train(cfg, out / "shards", run_dir, perturb))
+    _stage(f"train {run_dir.name}", _stderr, lambda: _train(cfg, shards, run_dir, perturb))
     for split in ("valid_seen", "valid_unseen"):
-        _stage(f"eval {name} {split}", _stderr, lambda s=split: _evaluate(cfg, out / "alfred", run_dir, s))
+        _stage(f"eval {run_dir.name} {split}", _stderr, lambda s=split: _evaluate(cfg, root, run_dir, s))
 
 
 def run(cfg: DemoConfig, log: Callable[[str], None] = print) -> dict:
@@ -151,7 +149,7 @@ def run(cfg: DemoConfig, log: Callable[[str], None] = print) -> dict:
     def rows() -> None:
         context = multiprocessing.get_context("spawn")  # a fresh interpreter per row: no forked torch state
         with ProcessPoolExecutor(max_workers=min(cfg.jobs, len(cells)), mp_context=context) as pool:
-            for done in [pool.submit(_row, cfg, name, perturb) for name, perturb in cells.items()]:
+            for done in [pool.submit(_row, cfg, root, shards, runs / name, perturb) for name, perturb in cells.items()]:
                 done.result()
 
     _stage(f"train and evaluate {len(cells)} rows, {min(cfg.jobs, len(cells))} at a time", log, rows)

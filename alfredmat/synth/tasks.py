@@ -91,7 +91,8 @@ def _parents(room: Room, actual: str, exclude: set[str]) -> list[str]:
 
 def candidates(room: Room, task_type: str, sliced: bool, targets_per_kind: int = 0) -> list[TaskSpec]:
     """Every task of a type (and slicing) that this room supports, in a fixed order; with
-    `targets_per_kind`, only about the first that many pickupable classes of the room kind's pool."""
+    `targets_per_kind`, only tasks whose target is one of the first that many pickupable classes of the
+    room kind's pool."""
     pool = [c for c in room.kind.pool if c in PICKUPABLE]
     have = room.classes()
     if sliced and (task_type not in SLICEABLE_TASKS or "Knife" not in pool
