@@ -48,6 +48,36 @@ def test_closed_loop_column_beside_f1(tmp_path: Path) -> None:
     assert "| — | 0.0 ± 0.0 [0.0, 0.0]" in goto  # no F1 for GotoLocation: no single HLSM type
 
 
+def test_closed_loop_on_both_folds_with_each_folds_f1_in_csv_and_plot(tmp_path: Path) -> None:
+    """Each fold's table reads that fold's F1; closed_loop.csv carries the same numbers, checked against the
+    shares counted here; closed_loop.png is drawn."""
+    from alfredmat.report import write_report
+
+    runs = [make_run(tmp_path, f"base-{seed}", "none", 0, seed, [1, 0, 1, 0]) for seed in range(2)]
+    for r in runs:
+        seen = r / "eval" / "valid_seen" / "results.json"
+        res = json.loads(seen.read_text())
+        res["per_subgoal_f1"] = {"PickupObject": 0.9}  # the seen fold's F1 differs from the unseen one's
+        seen.write_text(json.dumps(res))
+        _add_subgoals(r, {"PickupObject": [True, True, False] * 2 + [r.name.endswith("-0")] * 3})
+    rep = build_report(runs)
+    md = render_markdown(rep)
+    for fold, f1 in (("valid unseen", "0.550"), ("valid seen", "0.900")):
+        head = md.index(f"### Table 4 analog, closed loop: ALFRED's subgoal evaluation ({fold}, %)")
+        line = next(s for s in md[head:].splitlines() if s.startswith("| HLSM") and "| PickupObject |" in s)
+        assert f"| 2 | PickupObject | {f1} |" in line
+    written = write_report(rep, tmp_path / "out", ("csv",))
+    assert tmp_path / "out" / "closed_loop.png" in written
+    lines = (tmp_path / "out" / "closed_loop.csv").read_text().splitlines()
+    rows = {(c[6], c[7]): c for c in (line.split(",") for line in lines[1:])}
+    assert set(rows) == {("valid_unseen", "PickupObject"), ("valid_seen", "PickupObject")}
+    per_seed = [7 / 9, 4 / 9]  # [T, T, F] x 2 = 4 achieved, plus 3 (seed 0) or 0 (seed 1), of 9
+    got = rows[("valid_seen", "PickupObject")]
+    assert float(got[8]) == 0.9 and float(rows[("valid_unseen", "PickupObject")][8]) == 0.55
+    assert abs(float(got[9]) - np.mean(per_seed)) < 1e-6 and abs(float(got[10]) - np.std(per_seed, ddof=1)) < 1e-6
+    assert got[5] == "2" and got[-1] == "9"
+
+
 def test_trials_are_resampled_together() -> None:
     """Subgoals of one trial move together; resampling trials (not single subgoals) widens the interval.
     The entry-level interval is computed here by hand, independently of the module."""

@@ -8,7 +8,7 @@ from alfredmat.condition import Condition
 from alfredmat.report.bootstrap import boot_draws
 from alfredmat.report.gaps import build_gaps
 from alfredmat.report.language import build_language, render_language_markdown
-from alfredmat.report.plots import plot_alpha, plot_noise, plot_sr
+from alfredmat.report.plots import plot_alpha, plot_closed_loop, plot_noise, plot_sr
 from alfredmat.report.render import render_markdown
 from alfredmat.report.render_gaps import render_gaps_csv
 from alfredmat.report.render_robustness import render_robustness_csv
@@ -16,6 +16,7 @@ from alfredmat.report.render_tables import render_csv, render_tex
 from alfredmat.report.robustness import build_robustness
 from alfredmat.report.runs import SPLITS, ReportError, Run, default_settings, read_run
 from alfredmat.report.stats import Report, adjust_rows, per_type_split, row_stats
+from alfredmat.report.subgoals import render_closed_loop_csv
 from alfredmat.util.io import atomic_write_text
 
 FORMATS = ("md", "csv", "tex")
@@ -132,6 +133,11 @@ def write_report(rep: Report, out: str | Path, formats: tuple[str, ...] = FORMAT
             written.append(out / "robustness.csv")
         if plot_noise(rep.robustness, out / "noise.png"):
             written.append(out / "noise.png")
+    if "csv" in formats and (closed := render_closed_loop_csv(rep.rows)):
+        atomic_write_text(out / "closed_loop.csv", closed)
+        written.append(out / "closed_loop.csv")
+    if plot_closed_loop(rep.rows, out / "closed_loop.png"):
+        written.append(out / "closed_loop.png")
     if rep.language is not None:
         if "csv" in formats:
             atomic_write_text(out / "language.csv", render_robustness_csv(rep.language))

@@ -1,4 +1,5 @@
-"""The report's figures: sr.png (every row), alpha.png (the α sweep, Fig. 4) and noise.png (robustness)."""
+"""The report's figures: sr.png (every row), alpha.png (the α sweep, Fig. 4), noise.png (robustness) and
+closed_loop.png (ALFRED's subgoal evaluation beside the teacher-forced F1)."""
 
 from __future__ import annotations
 
@@ -125,5 +126,46 @@ def plot_noise(rob: Robustness, path: Path, xlabel: str = "perception profile (n
         ax.grid(alpha=0.3)
         ax.set_title(f"{metric} against {what}, {SPLIT_NAMES[split]} (mean ± std over seeds)", fontsize=9)
     axes[0].legend(fontsize=7)
+    _save_figure(fig, path)
+    return True
+
+
+def plot_closed_loop(rows: list, path: Path) -> bool:
+    """closed_loop.png: per ALFRED subgoal type, each row's closed-loop SR (bars, 95% interval) beside its
+    teacher-forced F1 (diamonds) of the HLSM type that names it: named right against achieved; one panel per
+    fold; False when no row has subgoal results."""
+    from alfredmat.report.subgoals import closed_loop_splits, closed_loop_table
+
+    splits = closed_loop_splits(rows)
+    if not splits:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(splits), figsize=(6.5 * len(splits), 5.0), dpi=120, squeeze=False)
+    for ax, split in zip(axes[0], splits):
+        table = closed_loop_table(rows, split)
+        types = list(dict.fromkeys(t for _, t, _, _, _ in table))
+        labels = list(dict.fromkeys(row.condition.label for row, _, _, _, _ in table))
+        width = 0.8 / len(labels)
+        for k, label in enumerate(labels):
+            entries = [(types.index(t), f1, sr) for row, t, f1, sr, _ in table if row.condition.label == label]
+            xs = np.array([i for i, _, _ in entries]) + (k - (len(labels) - 1) / 2) * width
+            mean = np.array([100 * sr.mean for _, _, sr in entries])
+            err = [mean - [100 * sr.lo for _, _, sr in entries], [100 * sr.hi for _, _, sr in entries] - mean]
+            bars = ax.bar(xs, mean, width, yerr=err, capsize=2, label=f"{label}: achieved (closed-loop SR)")
+            named = [(x, 100 * f1) for x, (_, f1, _) in zip(xs, entries) if f1 is not None]
+            if named:
+                ax.plot(*zip(*named), "D", color=bars.patches[0].get_facecolor(), markeredgecolor="black",
+                        label=f"{label}: named right (F1 × 100)")
+        ax.set_xticks(np.arange(len(types)))
+        ax.set_xticklabels(types, rotation=25, ha="right", fontsize=8)
+        ax.set_ylim(0, 105)
+        ax.set_ylabel("%")
+        ax.grid(axis="y", alpha=0.3)
+        ax.set_title(f"Subgoals named right and achieved, {SPLIT_NAMES[split]}", fontsize=10)
+    axes[0][0].legend(fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.28), ncol=2)
     _save_figure(fig, path)
     return True

@@ -9,6 +9,7 @@ together: they share the scene and the plan, so they do not vary independently).
 
 from __future__ import annotations
 
+import csv
 import io
 from dataclasses import dataclass
 from pathlib import Path
@@ -103,9 +104,10 @@ def closed_loop_cells(per_run: list[dict[Key, SubgoalOutcome]], keys: list[Key],
     return cell(sr_runs, sr_b), cell(plw_runs, plw_b)
 
 
-def closed_loop_table(rows: list, split: str) -> list[tuple[str, str, float | None, ClosedLoopCell, ClosedLoopCell]]:
-    """(row label, subgoal type, F1 or None, SR, SR-PLW) for every row whose runs all have subgoal results
-    on `split`, per type with evaluations, on the subgoals every such run evaluated."""
+def closed_loop_table(rows: list, split: str) -> list[tuple[object, str, float | None, ClosedLoopCell, ClosedLoopCell]]:
+    """(row, subgoal type, F1 or None, SR, SR-PLW) for every row whose runs all have subgoal results on `split`,
+    per type with evaluations, on the subgoals every such run evaluated. F1 is the teacher-forced F1 on the
+    same fold (mean over the runs that have it)."""
     ready = [r for r in rows if r.runs and all(run.splits[split].subgoals for run in r.runs)]
     out = []
     for t in ALFRED_SUBGOALS:
@@ -115,9 +117,15 @@ def closed_loop_table(rows: list, split: str) -> list[tuple[str, str, float | No
             continue
         for r in ready:
             sr, plw = closed_loop_cells([run.splits[split].subgoals[t] for run in r.runs], keys)
-            f1 = r.f1.get(F1_TYPE.get(t, ""))
-            out.append((r.condition.label, t, f1, sr, plw))
+            f1s = [run.splits[split].f1[F1_TYPE[t]] for run in r.runs if F1_TYPE.get(t) in run.splits[split].f1]
+            out.append((r, t, float(np.mean(f1s)) if f1s else None, sr, plw))
     return out
+
+
+def closed_loop_splits(rows: list) -> list[str]:
+    """The folds with a closed-loop table, valid unseen first (the fold of the per-type tables)."""
+    present = {s for r in rows for run in r.runs for s, o in run.splits.items() if o.subgoals}
+    return [s for s in ("valid_unseen", "valid_seen") if s in present and closed_loop_table(rows, s)]
 
 
 def render_closed_loop(rows: list, split: str, split_name: str) -> str:
@@ -129,10 +137,29 @@ def render_closed_loop(rows: list, split: str, split_name: str) -> str:
     buf.write(f"\n### Table 4 analog, closed loop: ALFRED's subgoal evaluation ({split_name}, %)\n\n"
               "`eval --subgoals`: the expert replays the plan up to subgoal k, the agent alone must achieve k (ALFRED's "
               "test of that subgoal); SR = share achieved, SR-PLW = ALFRED's path-length-weighted SR. Mean ± std over "
-              "seeds [95% bootstrap interval, seeds and trials resampled]; F1 = the teacher-forced F1 of the HLSM type "
-              "above (ToggleObject: ToggleObjectOn), mean over seeds. Descriptive: no difference is tested here.\n\n")
-    buf.write("| method | subgoal | F1 (named right) | closed-loop SR (achieved) | SR-PLW | evaluations |\n"
-              "|---|---|---|---|---|---|\n")
-    for label, t, f1, sr, plw in table:
-        buf.write(f"| {label} | {t} | {'—' if f1 is None else f'{f1:.3f}'} | {sr.text()} | {plw.text()} | {sr.evals} |\n")
+              "seeds [95% bootstrap interval, seeds and trials resampled]; F1 = the teacher-forced F1 on this fold of "
+              "the HLSM type that names it (ToggleObject: ToggleObjectOn), mean over seeds. Descriptive: no difference "
+              "is tested here.\n\n")
+    buf.write("| method | seeds | subgoal | F1 (named right) | closed-loop SR (achieved) | SR-PLW | evaluations |\n"
+              "|---|---|---|---|---|---|---|\n")
+    for row, t, f1, sr, plw in table:
+        buf.write(f"| {row.condition.label} | {sr.n_seeds} | {t} | {'—' if f1 is None else f'{f1:.3f}'} | {sr.text()} "
+                  f"| {plw.text()} | {sr.evals} |\n")
     return buf.getvalue()
+
+
+def render_closed_loop_csv(rows: list) -> str:
+    """closed_loop.csv: one line per (row, fold, subgoal type); fractions, not percent; '' when no table."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["method", "perturb", "optimizer", "alpha", "impl", "seeds", "split", "subgoal", "f1", "sr", "sr_std",
+                "sr_lo", "sr_hi", "sr_plw", "sr_plw_std", "sr_plw_lo", "sr_plw_hi", "evaluations"])
+    splits = closed_loop_splits(rows)
+    for split in splits:
+        for row, t, f1, sr, plw in closed_loop_table(rows, split):
+            c = row.condition
+            w.writerow([c.label, c.perturb, c.optimizer, c.alpha, c.impl, sr.n_seeds, split, t,
+                        "" if f1 is None else f"{f1:.6f}",
+                        *(f"{x:.6f}" for x in (sr.mean, sr.std, sr.lo, sr.hi, plw.mean, plw.std, plw.lo, plw.hi)),
+                        sr.evals])
+    return buf.getvalue() if splits else ""
