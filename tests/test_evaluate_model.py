@@ -79,3 +79,38 @@ def test_a_missing_checkpoint_fails_before_anything_is_written(alfred_root, tmp_
     with pytest.raises(Exception, match="no checkpoint"):
         _eval(tmp_path / "no-such-run", alfred_root, out, limit=1)
     assert not out.exists()
+
+
+def test_teacher_forced_figures_are_reused_only_for_the_same_source(tiny_run, alfred_root, tmp_path, monkeypatch):
+    """A language profile's evaluation copies the original's f1.json (the figures read the shards, not the
+    reworded text) instead of computing them again; a different limit, or an f1.json without `source`
+    (written before it existed), is computed anew. The reused figures equal a direct computation."""
+    import shutil
+
+    import alfredmat.evaluate.teacher_forced as tf_module
+    from alfredmat.train.checkpoint import load_predictor
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(tiny_run, run_dir)
+    calls = []
+    real = tf_module.teacher_forced
+    monkeypatch.setattr(tf_module, "teacher_forced", lambda *a, **k: calls.append(k) or real(*a, **k))
+    orig = _eval(run_dir, alfred_root, run_dir / "eval" / "valid_unseen", 4)
+    assert len(calls) == 1
+    typos = _eval(run_dir, alfred_root, run_dir / "eval-lang-typos" / "valid_unseen", 4, language="typos")
+    assert len(calls) == 1  # reused
+    assert typos["per_subgoal_f1"] == orig["per_subgoal_f1"] and typos["teacher_forced"] == orig["teacher_forced"]
+    f1 = run_dir / "eval-lang-typos" / "valid_unseen" / "f1.json"
+    assert f1.read_bytes() == (run_dir / "eval" / "valid_unseen" / "f1.json").read_bytes()
+    shards = json.loads(f1.read_text())["shards"]
+    direct = real(load_predictor(str(run_dir), "cpu"), shards, limit_episodes=4, show_progress=False)
+    assert typos["per_subgoal_f1"] == {t: s.f1 for t, s in direct.per_type.items()}
+    assert typos["teacher_forced"]["steps"] == direct.steps
+    _eval(run_dir, alfred_root, run_dir / "eval-lang-drop" / "valid_unseen", 5, language="drop")
+    assert len(calls) == 2 and calls[-1]["limit_episodes"] == 5  # another limit: other figures
+    for d in ("eval", "eval-lang-typos"):  # as written before `source` existed
+        data = json.loads((run_dir / d / "valid_unseen" / "f1.json").read_text())
+        data.pop("source")
+        (run_dir / d / "valid_unseen" / "f1.json").write_text(json.dumps(data))
+    _eval(run_dir, alfred_root, run_dir / "eval-lang-typos" / "valid_unseen", 4, language="typos")
+    assert len(calls) == 3

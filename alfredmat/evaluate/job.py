@@ -26,10 +26,11 @@ from alfredmat.alfred.splits import AlfredRoot, Episode
 from alfredmat.alfred.trajectory import Trajectory, TrajectoryError, read_trajectory
 from alfredmat.evaluate import parallel
 from alfredmat.evaluate.config import EvalConfig
-from alfredmat.evaluate.inputs import resolve_inputs, run_config, shards_for
+from alfredmat.evaluate.inputs import resolve_inputs, run_config
 from alfredmat.evaluate.language import language_summary
 from alfredmat.evaluate.metrics import results
-from alfredmat.evaluate.records import F1_FILE, RESULTS_FILE, RunDir
+from alfredmat.evaluate.records import RESULTS_FILE, RunDir
+from alfredmat.evaluate.teacher_forced_job import compute_figures, reusable_figures
 from alfredmat.sim.episode import Runner
 from alfredmat.sim.expert import ExpertPolicy
 from alfredmat.sim.export import metadata, state_record
@@ -161,14 +162,17 @@ def _run(cfg: EvalConfig, progress: Callable[[int, int], Any] | None, workers: i
         observations.mkdir(parents=True, exist_ok=True)
     inventory = inputs.inventory
     evaluate = partial(episode_record, ar, cfg=cfg, states=states, inventory=inventory, observations=observations)
+    # the teacher-forced figures: another evaluation's of the same checkpoint and shards, else computed in a
+    # worker beside the episodes (with one process: at the end)
+    reused = reusable_figures(cfg, rundir.path) if cfg.policy == "model" else None
     with parallel.Workers(workers) as pool, rundir.appender() as append:
-        # the teacher-forced F1 runs in a worker beside the episodes (with one process: at the end)
-        side = pool.submit(partial(_teacher_forced, cfg, rundir.path), evaluate) if cfg.policy == "model" else None
+        side = (pool.submit(partial(compute_figures, cfg, rundir.path, cached_predictor), evaluate)
+                if cfg.policy == "model" and reused is None else None)
         for i, rec in enumerate(pool.map(evaluate, todo)):
             append(rec)
             if progress is not None:
                 progress(len(episodes) - len(todo) + i + 1, len(episodes))
-        side_result = side.get() if side is not None else {}
+        side_result = reused if reused is not None else side.get() if side is not None else {}
     wanted = {(e.task, e.repeat_idx) for e in episodes}
     recs = [r for r in rundir.records() if (r["task"], r["repeat_idx"]) in wanted]
     res = results(recs, {**asdict(cfg), "inventory_digest": inventory.digest(),
@@ -215,20 +219,3 @@ def select_episodes(episodes: list, every: int = 1, limit: int | None = None) ->
     """Every `every`-th episode, then the first `limit` of those."""
     chosen = episodes[::every]
     return chosen[:limit] if limit is not None else chosen
-
-
-def _teacher_forced(cfg: EvalConfig, out: Path) -> dict[str, Any]:
-    """Per-subgoal F1 (results.json contract) and the full teacher-forced figures (f1.json)."""
-    from alfredmat.evaluate.teacher_forced import teacher_forced
-
-    shards = shards_for(cfg)
-    if shards is None:
-        log.warning(f"alfredmat: no {cfg.split} shards found (pass --shards); per_subgoal_f1 left empty")
-        return {"per_subgoal_f1": None}
-    tf = teacher_forced(cached_predictor(cfg.checkpoint or cfg.run, cfg.device), str(shards),
-                        limit_episodes=cfg.limit or None, show_progress=False)
-    RunDir.write_json(out / F1_FILE, {"shards": str(shards), **tf.to_dict()})
-    return {"per_subgoal_f1": {t: s.f1 for t, s in tf.per_type.items()},
-            "teacher_forced": {"type_accuracy": tf.type_accuracy, "argument_accuracy": tf.argument_accuracy,
-                               "mask_instance_accuracy": tf.mask_instance_accuracy, "steps": tf.steps,
-                               "episodes": tf.episodes}}
