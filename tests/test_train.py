@@ -97,6 +97,32 @@ def test_resume_continues_exactly(tmp_path, synthetic_shards) -> None:
         f"step_{s:08d}" for s in (2, 4, 6, 8, 10, 12)]
 
 
+def test_resume_refills_a_frozen_lms_cache_as_the_uninterrupted_run_held_it(tmp_path, synthetic_shards,
+                                                                           monkeypatch) -> None:
+    """A frozen LM keeps each instruction's vector as first computed, whose last bits depend on its batch; a run
+    resumed in its second epoch must hold the same vectors as the uninterrupted run, or the two diverge."""
+    import alfredmat.train.loop as loop
+
+    seen: dict[str, dict[int, dict[str, torch.Tensor]]] = {}
+    real_step = loop.train_step
+
+    def watching(state, batch, cfg, d):
+        cache = state.model.language._cache
+        seen.setdefault(cfg.out, {})[state.step] = {t: v.clone() for t, v in cache.items()}
+        return real_step(state, batch, cfg, d)
+
+    monkeypatch.setattr(loop, "train_step", watching)
+    kw = {"epochs": 2, "data.batch_size": 3, "lm.frozen": True, "model.dropout": 0.1, "checkpoint_every": 2}
+    run(_cfg(tmp_path / "full", synthetic_shards, **kw))  # 18 annotations / 3: 6 steps an epoch
+    run(_cfg(tmp_path / "cut", synthetic_shards, max_steps=8, **kw))
+    run(resolve_config(str(tmp_path / "cut"), {"max_steps": 0}, resume=True), resume=True)
+    full, resumed = seen[str(tmp_path / "full")][8], seen[str(tmp_path / "cut")][8]  # before step 9, epoch 2
+    assert len(full) == 12 and full.keys() == resumed.keys()  # the split's 12 distinct instructions
+    assert all(torch.equal(full[t], resumed[t]) for t in full)
+    a, b = read_checkpoint(tmp_path / "full")["model"], read_checkpoint(tmp_path / "cut")["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
 def test_a_longer_runs_checkpoint_at_epoch_e_is_an_e_epoch_runs_final(tmp_path, synthetic_shards) -> None:
     """Nothing but where to stop depends on `epochs` (data order, rates, dropout): the checkpoint at the end of
     epoch 1 of a 3-epoch run equals the final checkpoint of a 1-epoch run, weights and Adam state, MAT acting.

@@ -123,9 +123,13 @@ class Collator:
         self.tokenizer = tokenizer
         self.max_length = max_length
 
+    def tokenize(self, texts: list[str]) -> dict[str, torch.Tensor]:
+        """The batch's instructions as token ids and attention mask, padded to the batch's longest."""
+        return self.tokenizer(texts, padding=True, truncation=True, max_length=self.max_length, return_tensors="pt")
+
     def __call__(self, samples: list[EpisodeSample]) -> Batch:
         texts = [s.text for s in samples]
-        tok = self.tokenizer(texts, padding=True, truncation=True, max_length=self.max_length, return_tensors="pt")
+        tok = self.tokenize(texts)
         lengths = [len(s.types) for s in samples]
         tmax = max(lengths)
         hist_t = torch.zeros(len(samples), tmax, dtype=torch.long)

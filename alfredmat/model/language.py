@@ -164,8 +164,11 @@ class LanguageEncoder(nn.Module):
         weights = attention_mask.to(states.dtype).unsqueeze(-1)  # (E, L, 1)
         return (states * weights).sum(1) / weights.sum(1).clamp_min(1.0)
 
-    def _cached_cls(self, input_ids: torch.Tensor, attention_mask: torch.Tensor, texts: list[str]) -> torch.Tensor:
-        """Frozen LM: each instruction's vector is computed once and kept (eval mode, no dropout)."""
+    def remember(self, input_ids: torch.Tensor, attention_mask: torch.Tensor, texts: list[str]) -> None:
+        """Frozen LM: compute and keep the vectors of the batch's instructions not yet cached (eval mode,
+        no dropout). A vector is kept as first computed: its last bits depend on the batch it was computed
+        in (the padded length changes the LM's arithmetic by ~5e-7), which is why a resumed run replays
+        the batches it already trained on (train/loop.py, `replay_language_cache`)."""
         missing = [i for i, t in enumerate(texts) if t not in self._cache]
         if missing:
             was_training = self.lm.training
@@ -175,6 +178,14 @@ class LanguageEncoder(nn.Module):
             self.lm.train(was_training)
             for i, row in zip(missing, cls):
                 self._cache[texts[i]] = row.cpu()
+
+    def cached(self, text: str) -> bool:
+        """Whether the frozen LM's vector of `text` is already kept."""
+        return text in self._cache
+
+    def _cached_cls(self, input_ids: torch.Tensor, attention_mask: torch.Tensor, texts: list[str]) -> torch.Tensor:
+        """Frozen LM: each instruction's vector, computed once (`remember`) and then read from the cache."""
+        self.remember(input_ids, attention_mask, texts)
         return torch.stack([self._cache[t] for t in texts]).to(input_ids.device)
 
     def forward(self, input_ids: torch.Tensor, attention_mask: torch.Tensor, texts: list[str]) -> torch.Tensor:

@@ -7,6 +7,7 @@ and a checkpoint holds every rank's RNG state, so a resumed run repeats the unin
 
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import asdict
 from typing import Any
@@ -105,14 +106,48 @@ def setup(cfg: TrainConfig, d: Dist, payload: dict | None, fresh: tuple | None) 
     return TrainState(model, tokenizer, optimizer, **progress)
 
 
+def autocast_dtype(cfg: TrainConfig, d: Dist) -> torch.dtype | None:
+    """bf16 for the encoders on CUDA when asked, else None (fp32)."""
+    return torch.bfloat16 if d.device.type == "cuda" and cfg.bf16 else None
+
+
+def replay_language_cache(state: TrainState, ds: EpisodeDataset, cfg: TrainConfig, d: Dist) -> int:
+    """On resume, refill a frozen LM's instruction cache exactly as the uninterrupted run filled it.
+
+    The cache keeps each instruction's vector as first computed, inside the first batch that held it, and
+    the LM's arithmetic depends on that batch's padded length (by ~5e-7): vectors recomputed in a resumed
+    run's later batches would differ, and so would the run (docs/training.md, "Exact resume with a frozen
+    LM"). Replaying the batches already trained on, in their order and through the same tokenisation,
+    gives the same cache bit for bit. Returns the batches replayed.
+    """
+    encoder = state.model.language
+    if not encoder.frozen:
+        return 0
+    texts = [e.text for e in ds.split.episodes]
+    tokenize = Collator(state.tokenizer, state.model.cfg.max_text_len).tokenize
+    amp = autocast_dtype(cfg, d)
+    replayed = 0
+    for epoch in range(state.epoch + 1):
+        batches = epoch_batches(len(ds), cfg.data.batch_size, cfg.seed, epoch, d)
+        for indices in batches[: state.batch_in_epoch] if epoch == state.epoch else batches:
+            batch_texts = [texts[i] for i in indices]
+            if all(encoder.cached(text) for text in batch_texts):
+                continue
+            tok = tokenize(batch_texts)
+            ids, mask = tok["input_ids"].to(d.device), tok["attention_mask"].to(d.device)
+            with torch.autocast(device_type=d.device.type, dtype=amp) if amp else contextlib.nullcontext():
+                encoder.remember(ids, mask, batch_texts)
+            replayed += 1
+    return replayed
+
+
 def train_step(state: TrainState, batch: Batch, cfg: TrainConfig, d: Dist) -> dict:
     """One optimiser step: set rates, accumulate the (adversarial) gradients, average over ranks, Adam."""
     lrs = learning_rates(state.step, cfg.optim)
     for group in state.optimizer.param_groups:
         group["lr"] = lrs[group["name"]]
     state.optimizer.zero_grad(set_to_none=False)
-    amp = torch.bfloat16 if d.device.type == "cuda" and cfg.bf16 else None
-    result: StepResult = adversarial_step(state.model, batch, cfg.adversarial, amp)
+    result: StepResult = adversarial_step(state.model, batch, cfg.adversarial, autocast_dtype(cfg, d))
     allreduce_gradients([p for g in state.optimizer.param_groups for p in g["params"]], d.world)
     state.optimizer.step()
     state.step += 1
@@ -172,6 +207,9 @@ def run(cfg: TrainConfig, resume: bool = False) -> dict:
     try:
         state = setup(cfg, d, payload, fresh)
         ds = EpisodeDataset(split)
+        if payload is not None and (replayed := replay_language_cache(state, ds, cfg, d)) and d.main:
+            print(f"alfredmat: resumed at step {state.step}: the frozen LM's instruction cache refilled from "
+                  f"the {replayed} batches that first held its instructions", flush=True)
         log = MetricsLog(run_dir, d, state.step if resume else None)
         per_epoch = len(epoch_batches(len(ds), cfg.data.batch_size, cfg.seed, 0, d))
         total = cfg.epochs * per_epoch if not cfg.max_steps else min(cfg.max_steps, cfg.epochs * per_epoch)
