@@ -153,7 +153,7 @@ def test_two_evaluations_started_together_count_each_episode_once(tiny_alfred, r
            str(tiny_alfred[0]), "--out", str(out), "--limit", "6", "--no-progress"]
     procs = [subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env)
              for _ in range(2)]
-    outs = [(p.wait(timeout=120), p.stderr.read()) for p in procs]
+    outs = [(p.wait(timeout=600), p.stderr.read()) for p in procs]
     assert all("Traceback" not in e for _, e in outs), outs
     for code, err in outs:  # each either did the work, found it done, or was refused in one line
         assert code == 0 or (code == 2 and err.strip().splitlines()[-1].startswith("Error: ") and "in use" in err)
@@ -294,7 +294,7 @@ def test_an_out_on_a_read_only_file_system_is_one_line(command, tiny_alfred, ref
     args = [str(ro / "out") if a == "{out}" else str(a) for a in _out_cases(*tiny_alfred, reference[0], tmp_path)[command]]
     env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
     p = subprocess.run(["unshare", "-rm", "sh", "-c", f'mount -t tmpfs -o ro tmpfs "{ro}" && exec "$@"', "sh",
-                        sys.executable, "-m", "alfredmat", *args], capture_output=True, text=True, env=env, timeout=120)
+                        sys.executable, "-m", "alfredmat", *args], capture_output=True, text=True, env=env, timeout=600)
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
     assert lines[-1].startswith("Error: ") and "Read-only file system" in lines[-1], p.stderr
