@@ -25,6 +25,7 @@ from alfredmat.train import (
     resolve_config,
     run,
 )
+from alfredmat.util.jsonl import read_jsonl
 
 SMALL = {"lm.name": "tiny", "lm.tiny.vocab_size": 300, "lm.tiny.hidden": 32, "lm.tiny.layers": 1,
          "lm.tiny.intermediate": 64, "model.unet_channels": 8, "model.unet_up_channels": 8, "progress": False,
@@ -95,6 +96,8 @@ def test_resume_continues_exactly(tmp_path, synthetic_shards) -> None:
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert sorted(p.name for p in (tmp_path / "cut" / "checkpoints").glob("step_*")) == [
         f"step_{s:08d}" for s in (2, 4, 6, 8, 10, 12)]
+    starts = lambda run_dir: [r["step"] for r in read_jsonl(run_dir / "starts.jsonl")]
+    assert starts(tmp_path / "full") == [0] and starts(tmp_path / "cut") == [0, 4]  # where each run began
 
 
 def test_resume_refills_a_frozen_lms_cache_as_the_uninterrupted_run_held_it(tmp_path, synthetic_shards,

@@ -26,7 +26,7 @@ from alfredmat.util.jsonl import read_jsonl
 SPLITS = ("valid_seen", "valid_unseen")
 EPISODE_FIELDS = ("trial", "repeat_idx", "type", "completed_goal_conditions", "total_goal_conditions")
 RESULT_KEYS = ("results", "per_subgoal_f1", "errors", "config", "teacher_forced", "perception", "language")
-COPIED = ("config.toml", "cell.json", "run.json", "derived.json")
+COPIED = ("config.toml", "cell.json", "run.json", "derived.json", "starts.jsonl")
 EVAL_COPIED = ("f1.json", "config.toml", "run.json")
 DIAGNOSTICS_FILE = "diagnostics.json"
 CURVE_FILE = "curve.json"

@@ -37,7 +37,7 @@ from alfredmat.train.dist import (
     setup_distributed,
     teardown_distributed,
 )
-from alfredmat.train.rundir import MetricsLog, check_run_dir, save_tiny_lm, write_record
+from alfredmat.train.rundir import MetricsLog, check_run_dir, record_start, save_tiny_lm, write_record
 from alfredmat.util.memory import keep_freed_memory
 from alfredmat.util.progress import Bar, progress_bar
 
@@ -206,6 +206,8 @@ def run(cfg: TrainConfig, resume: bool = False) -> dict:
     finished = False
     try:
         state = setup(cfg, d, payload, fresh)
+        if d.main:
+            record_start(run_dir, state.step)
         ds = EpisodeDataset(split)
         if payload is not None and (replayed := replay_language_cache(state, ds, cfg, d)) and d.main:
             print(f"alfredmat: resumed at step {state.step}: the frozen LM's instruction cache refilled from "

@@ -1,9 +1,11 @@
 """The training run directory: config.toml with its provenance record (written before training
-starts), metrics.jsonl (one object per step), and the `--lm tiny` tokenizer and LM config under lm/."""
+starts), starts.jsonl (one line per invocation: fresh or resumed, from which step), metrics.jsonl (one
+object per step), and the `--lm tiny` tokenizer and LM config under lm/."""
 
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +33,18 @@ def write_record(cfg: TrainConfig) -> None:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "config.toml", tomli_w.dumps({**cfg.to_dict(), "record": record()}))
+
+
+STARTS_FILE = "starts.jsonl"
+
+
+def record_start(run_dir: Path, step: int) -> None:
+    """starts.jsonl: one line per invocation of the run (the step it started from, 0 for a fresh run, and the
+    provenance), so that whether and where a run was resumed can be read from its files."""
+    path = run_dir / STARTS_FILE
+    earlier = read_jsonl(path) if path.is_file() else []
+    line = {"step": step, "at": time.strftime("%Y-%m-%dT%H:%M:%S"), **record(run_dir)}
+    atomic_write_text(path, "".join(json.dumps(r) + "\n" for r in [*earlier, line]))
 
 
 def save_tiny_lm(lm: torch.nn.Module, tokenizer: Any, run_dir: Path) -> None:
