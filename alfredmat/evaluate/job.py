@@ -30,7 +30,7 @@ from alfredmat.evaluate.inputs import resolve_inputs, run_config
 from alfredmat.evaluate.language import language_summary
 from alfredmat.evaluate.metrics import results
 from alfredmat.evaluate.records import RESULTS_FILE, RunDir
-from alfredmat.evaluate.teacher_forced_job import compute_figures, reusable_figures
+from alfredmat.evaluate.teacher_forced_job import compute_figures, figures_source, reusable_figures
 from alfredmat.sim.episode import Runner
 from alfredmat.sim.expert import ExpertPolicy
 from alfredmat.sim.export import metadata, state_record
@@ -164,9 +164,10 @@ def _run(cfg: EvalConfig, progress: Callable[[int, int], Any] | None, workers: i
     evaluate = partial(episode_record, ar, cfg=cfg, states=states, inventory=inventory, observations=observations)
     # the teacher-forced figures: another evaluation's of the same checkpoint and shards, else computed in a
     # worker beside the episodes (with one process: at the end)
-    reused = reusable_figures(cfg, rundir.path) if cfg.policy == "model" else None
+    source = figures_source(cfg) if cfg.policy == "model" else None
+    reused = reusable_figures(cfg, rundir.path, source)
     with parallel.Workers(workers) as pool, rundir.appender() as append:
-        side = (pool.submit(partial(compute_figures, cfg, rundir.path, cached_predictor), evaluate)
+        side = (pool.submit(partial(compute_figures, cfg, rundir.path, cached_predictor, source), evaluate)
                 if cfg.policy == "model" and reused is None else None)
         for i, rec in enumerate(pool.map(evaluate, todo)):
             append(rec)

@@ -35,10 +35,14 @@ def file_sha1(path: Path) -> str:
     return h.hexdigest()
 
 
-def figures_source(cfg: EvalConfig, shards: Path) -> dict[str, Any]:
-    """What the teacher-forced figures of `cfg` are a function of."""
+def figures_source(cfg: EvalConfig) -> dict[str, Any] | None:
+    """What the teacher-forced figures of `cfg` are a function of (hashed once per evaluation); None when
+    there are no shards of the fold to score."""
     from alfredmat.train.checkpoint import resolve_checkpoint
 
+    shards = shards_for(cfg)
+    if shards is None:
+        return None
     checkpoint = resolve_checkpoint(cfg.checkpoint or cfg.run)
     manifest = shards / "manifest.json"
     return {"checkpoint_sha1": file_sha1(checkpoint), "shards": str(shards),
@@ -53,13 +57,11 @@ def results_entries(f1: dict[str, Any]) -> dict[str, Any]:
             "teacher_forced": {k: f1[k] for k in keys}}
 
 
-def reusable_figures(cfg: EvalConfig, out: Path) -> dict[str, Any] | None:
-    """results.json's teacher-forced entries from an f1.json with this evaluation's source (copied into `out`
-    when it is another evaluation's); None when there is none, or no shards to score."""
-    shards = shards_for(cfg)
-    if shards is None:
+def reusable_figures(cfg: EvalConfig, out: Path, source: dict[str, Any] | None) -> dict[str, Any] | None:
+    """results.json's teacher-forced entries from an f1.json with this evaluation's `source` (copied into
+    `out` when it is another evaluation's); None when there is none, or no shards to score."""
+    if source is None:
         return None
-    source = figures_source(cfg, shards)
     candidates = [out / F1_FILE]
     if cfg.run:
         candidates += sorted(Path(cfg.run).glob(f"eval*/{out.name}/{F1_FILE}"))
@@ -76,17 +78,18 @@ def reusable_figures(cfg: EvalConfig, out: Path) -> dict[str, Any] | None:
     return None
 
 
-def compute_figures(cfg: EvalConfig, out: Path, predictor_of: Callable[[str, str], Any]) -> dict[str, Any]:
-    """Per-subgoal F1 (results.json contract) and the full teacher-forced figures, written to f1.json;
-    `predictor_of(checkpoint, device)` gives the model (the evaluation's own, loaded once per process)."""
+def compute_figures(cfg: EvalConfig, out: Path, predictor_of: Callable[[str, str], Any],
+                    source: dict[str, Any] | None) -> dict[str, Any]:
+    """Per-subgoal F1 (results.json contract) and the full teacher-forced figures, written to f1.json with
+    their `source` (`figures_source`); `predictor_of(checkpoint, device)` gives the model (the evaluation's
+    own, loaded once per process)."""
     from alfredmat.evaluate.teacher_forced import teacher_forced
 
-    shards = shards_for(cfg)
-    if shards is None:
+    if source is None:
         log.warning(f"alfredmat: no {cfg.split} shards found (pass --shards); per_subgoal_f1 left empty")
         return {"per_subgoal_f1": None}
-    tf = teacher_forced(predictor_of(cfg.checkpoint or cfg.run, cfg.device), str(shards),
+    tf = teacher_forced(predictor_of(cfg.checkpoint or cfg.run, cfg.device), source["shards"],
                         limit_episodes=cfg.limit or None, show_progress=False)
-    f1 = {"shards": str(shards), **tf.to_dict(), "source": figures_source(cfg, shards)}
+    f1 = {"shards": source["shards"], **tf.to_dict(), "source": source}
     RunDir.write_json(out / F1_FILE, f1)
     return results_entries(f1)

@@ -16,7 +16,7 @@ from alfredmat.report.render_tables import render_csv, render_tex
 from alfredmat.report.robustness import build_robustness
 from alfredmat.report.runs import SPLITS, ReportError, Run, default_settings, read_run
 from alfredmat.report.stats import Report, adjust_rows, per_type_split, row_stats
-from alfredmat.report.subgoals import render_closed_loop_csv
+from alfredmat.report.subgoals import closed_loop_tables, render_closed_loop_csv
 from alfredmat.util.io import atomic_write_text
 
 FORMATS = ("md", "csv", "tex")
@@ -97,6 +97,7 @@ def build_report(run_dirs: list[str | Path], baseline: str | None = None, primar
                           keys, draws)
     rep.robustness = build_robustness(rep)
     rep.language = build_language(rep)
+    rep.closed_loop = closed_loop_tables(rows)
     return rep
 
 
@@ -133,10 +134,10 @@ def write_report(rep: Report, out: str | Path, formats: tuple[str, ...] = FORMAT
             written.append(out / "robustness.csv")
         if plot_noise(rep.robustness, out / "noise.png"):
             written.append(out / "noise.png")
-    if "csv" in formats and (closed := render_closed_loop_csv(rep.rows)):
+    if "csv" in formats and (closed := render_closed_loop_csv(rep.closed_loop)):
         atomic_write_text(out / "closed_loop.csv", closed)
         written.append(out / "closed_loop.csv")
-    if plot_closed_loop(rep.rows, out / "closed_loop.png"):
+    if plot_closed_loop(rep.closed_loop, out / "closed_loop.png"):
         written.append(out / "closed_loop.png")
     if rep.language is not None:
         if "csv" in formats:

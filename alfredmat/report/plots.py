@@ -130,23 +130,19 @@ def plot_noise(rob: Robustness, path: Path, xlabel: str = "perception profile (n
     return True
 
 
-def plot_closed_loop(rows: list, path: Path) -> bool:
+def plot_closed_loop(tables: dict[str, list], path: Path) -> bool:
     """closed_loop.png: per ALFRED subgoal type, each row's closed-loop SR (bars, 95% interval) beside its
     teacher-forced F1 (diamonds) of the HLSM type that names it: named right against achieved; one panel per
-    fold; False when no row has subgoal results."""
-    from alfredmat.report.subgoals import closed_loop_splits, closed_loop_table
-
-    splits = closed_loop_splits(rows)
-    if not splits:
+    fold's table (report/subgoals.py, `closed_loop_tables`); False when there is none."""
+    if not tables:
         return False
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(splits), figsize=(6.5 * len(splits), 5.0), dpi=120, squeeze=False)
-    for ax, split in zip(axes[0], splits):
-        table = closed_loop_table(rows, split)
+    fig, axes = plt.subplots(1, len(tables), figsize=(6.5 * len(tables), 5.0), dpi=120, squeeze=False)
+    for ax, (split, table) in zip(axes[0], tables.items()):
         types = list(dict.fromkeys(t for _, t, _, _, _ in table))
         labels = list(dict.fromkeys(row.condition.label for row, _, _, _, _ in table))
         width = 0.8 / len(labels)

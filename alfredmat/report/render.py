@@ -16,7 +16,7 @@ from alfredmat.report.render_tables import method_marks
 from alfredmat.report.runs import DIAGNOSTICS, SPLIT_NAMES, SPLITS
 from alfredmat.report.significance import LEVEL, SeedTest, disagree, fmt_interval, fmt_p, holm_text
 from alfredmat.report.stats import Report, Row, per_type_split, row_diagnostics
-from alfredmat.report.subgoals import closed_loop_splits, render_closed_loop
+from alfredmat.report.subgoals import render_closed_loop
 
 # The paper's Table 4 (MAT, its own fold, not stated): ground-truth samples and F1 per subgoal type; no Stop row.
 PAPER_TABLE4 = {"PickupObject": (1348, 0.963), "PutObject": (1202, 0.963), "OpenObject": (831, 0.905),
@@ -63,8 +63,8 @@ def render_markdown(rep: Report, settings: bool = True) -> str:
     if rep.skipped:
         out.write("\n**Left out**: " + "; ".join(rep.skipped) + "\n")
     out.write(_f1_markdown(rep))
-    for split in closed_loop_splits(rep.rows):
-        out.write(render_closed_loop(rep.rows, split, SPLIT_NAMES[split]))
+    for split, table in rep.closed_loop.items():
+        out.write(render_closed_loop(table, SPLIT_NAMES[split]))
     out.write(_task_type_markdown(rep))
     if rep.robustness is not None:
         out.write(render_robustness_markdown(rep.robustness))

@@ -49,6 +49,7 @@ class Report:
     robustness: Any = None  # robustness.Robustness, set by build_report: the rows under perception noise, if any
     language: Any = None  # the same table over the language profiles (report/language.py), if any
     gaps: Any = None  # gaps.Gaps: seen − unseen and fit − valid per row, when both folds were evaluated
+    closed_loop: dict = field(default_factory=dict)  # split → its closed-loop table (report/subgoals.py), if any
     baseline: str = ""  # the label of the row every Δ and MDD is against ("" when there is none)
     primary: tuple[Condition, str, str] | None = None  # the declared primary comparison: (row, split, metric)
     family_size: int = 0  # the comparisons of Table 3 adjusted together (all but the primary)

@@ -122,15 +122,16 @@ def closed_loop_table(rows: list, split: str) -> list[tuple[object, str, float |
     return out
 
 
-def closed_loop_splits(rows: list) -> list[str]:
-    """The folds with a closed-loop table, valid unseen first (the fold of the per-type tables)."""
+def closed_loop_tables(rows: list) -> dict[str, list]:
+    """Each fold's closed-loop table (`closed_loop_table`), valid unseen first (the fold of the per-type tables),
+    folds without one left out; built once per report (each cell is a bootstrap) and read by every renderer."""
     present = {s for r in rows for run in r.runs for s, o in run.splits.items() if o.subgoals}
-    return [s for s in ("valid_unseen", "valid_seen") if s in present and closed_loop_table(rows, s)]
+    tables = {s: closed_loop_table(rows, s) for s in ("valid_unseen", "valid_seen") if s in present}
+    return {s: table for s, table in tables.items() if table}
 
 
-def render_closed_loop(rows: list, split: str, split_name: str) -> str:
-    """The markdown section; '' when no row has subgoal results."""
-    table = closed_loop_table(rows, split)
+def render_closed_loop(table: list, split_name: str) -> str:
+    """The markdown section of one fold's table; '' when it is empty."""
     if not table:
         return ""
     buf = io.StringIO()
@@ -148,18 +149,17 @@ def render_closed_loop(rows: list, split: str, split_name: str) -> str:
     return buf.getvalue()
 
 
-def render_closed_loop_csv(rows: list) -> str:
+def render_closed_loop_csv(tables: dict[str, list]) -> str:
     """closed_loop.csv: one line per (row, fold, subgoal type); fractions, not percent; '' when no table."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["method", "perturb", "optimizer", "alpha", "impl", "seeds", "split", "subgoal", "f1", "sr", "sr_std",
                 "sr_lo", "sr_hi", "sr_plw", "sr_plw_std", "sr_plw_lo", "sr_plw_hi", "evaluations"])
-    splits = closed_loop_splits(rows)
-    for split in splits:
-        for row, t, f1, sr, plw in closed_loop_table(rows, split):
+    for split, table in tables.items():
+        for row, t, f1, sr, plw in table:
             c = row.condition
             w.writerow([c.label, c.perturb, c.optimizer, c.alpha, c.impl, sr.n_seeds, split, t,
                         "" if f1 is None else f"{f1:.6f}",
                         *(f"{x:.6f}" for x in (sr.mean, sr.std, sr.lo, sr.hi, plw.mean, plw.std, plw.lo, plw.hi)),
                         sr.evals])
-    return buf.getvalue() if splits else ""
+    return buf.getvalue() if tables else ""
