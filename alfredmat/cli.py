@@ -9,6 +9,7 @@ setting of the job; where its output goes unless told is the job's rule (e.g. ev
 from __future__ import annotations
 
 import json
+import signal
 from typing import Any
 
 import typer
@@ -159,6 +160,10 @@ def train(config: str | None = typer.Option(None, help="TOML settings file (layo
         summary = run(cfg, resume)
     except (ShardError, LanguageModelError, FileExistsError, FileNotFoundError, ValueError) as e:
         fail(str(e))
+    if summary["stopped_by"]:
+        typer.echo(f"alfredmat train: stopped by {summary['stopped_by']} after step {summary['step']}; checkpoint "
+                   f"{summary['checkpoint']}; continue with: alfredmat train --out {out} --resume", err=True)
+        raise typer.Exit(128 + int(getattr(signal, summary["stopped_by"])))
     if summary["checkpoint"]:
         typer.echo(f"{summary['step']} steps; last checkpoint {summary['checkpoint']}")
 
@@ -299,6 +304,7 @@ def grid(**settings: Any) -> None:
     """
     from alfredmat.grid.cells import check_cells, grid_config
     from alfredmat.grid.local import run_grid
+    from alfredmat.util.interrupt import stop_requests
 
     cmd = GridCommand(**settings)
     try:
@@ -307,7 +313,8 @@ def grid(**settings: Any) -> None:
         check_cells(cfg)  # every cell as train would read it, before anything runs (or is written)
         if cmd.launcher == "submitit":
             return _grid_submitit(cfg, cmd)
-        results = run_grid(cfg)
+        with stop_requests() as stop:
+            results = run_grid(cfg, stop)
     except ValueError as e:
         fail(str(e))
     states = list(results.values())
@@ -315,9 +322,13 @@ def grid(**settings: Any) -> None:
         typer.echo(f"dry run, {len(results)} cells: " + ", ".join(f"{states.count(v)} {v}" for v in dict.fromkeys(states)))
         return
     failed = [k for k, v in results.items() if v == "failed"]
-    typer.echo(f"{len(results) - len(failed)} cells done, {len(failed)} failed" + (f": {', '.join(failed)}" if failed else ""))
+    typer.echo(", ".join(f"{states.count(v)} {v}" for v in dict.fromkeys(states))
+               + (f"; failed: {', '.join(failed)}" if failed else "")
+               + (f"; stopped by {stop.name}: rerun the same command to continue" if stop.signal is not None else ""))
     if failed:
         raise typer.Exit(FAILED)
+    if stop.signal is not None:
+        raise typer.Exit(128 + stop.signal)
 
 
 def _grid_submitit(cfg: Any, cmd: GridCommand) -> None:

@@ -73,6 +73,41 @@ def test_interrupted_grid_resumes_without_redoing_finished_cells(tiny_alfred, tm
     assert json.loads((out / "status.json").read_text()) == {"hlsm-s0": "done", "mat-lgs-a1-s0": "done"}
 
 
+def test_a_stop_request_saves_the_training_step_and_a_rerun_continues(tiny_alfred, tmp_path):
+    """A stop request during a cell's training reaches its `train` (the grid passes it on): the step is saved,
+    the cell is recorded as stopped, no evaluation starts; the rerun resumes the training and finishes."""
+    import threading
+
+    from alfredmat.util.interrupt import StopRequest
+
+    train = ("--lm", "tiny", "--max-steps", "100", "--batch-size", "2", "--no-progress")
+    cfg = GridConfig(str(tmp_path / "g"), str(tiny_alfred[1]), str(tiny_alfred[0]),
+                     [{"perturb": "none", "alpha": 0, "optimizer": "mat"}], (0,), 1, train, EVAL, show_table=False)
+    cell, stop = tmp_path / "g" / "cells" / "hlsm-s0", StopRequest()
+
+    def request_a_stop_once_training() -> None:  # as the CLI's signal handler does, from another thread here
+        metrics, deadline = cell / "metrics.jsonl", time.time() + 300
+        while time.time() < deadline and not (metrics.is_file() and len(metrics.read_text().splitlines()) >= 3):
+            time.sleep(0.01)
+        stop.signal, stop.at = signal.SIGTERM, time.monotonic()
+        for listener in stop.listeners:
+            listener(signal.SIGTERM)
+
+    watcher = threading.Thread(target=request_a_stop_once_training)
+    watcher.start()
+    assert run_grid(cfg, stop) == {"hlsm-s0": "stopped"}
+    watcher.join()
+    record = json.loads((cell / "cell.json").read_text())
+    assert record["status"] == "stopped" and "SIGTERM" in record["error"] and "train" in record["error"]
+    saved = int((cell / "checkpoints" / "last").read_text().strip()[5:])
+    assert saved >= 3 and not (cell / "eval").exists()
+    assert run_grid(cfg) == {"hlsm-s0": "done"}
+    steps = [json.loads(line)["step"] for line in (cell / "metrics.jsonl").read_text().splitlines()]
+    assert steps == list(range(1, steps[-1] + 1)) and steps[-1] > saved  # one epoch of the mini-ALFRED
+    assert [json.loads(line)["step"] for line in (cell / "starts.jsonl").read_text().splitlines()] == [0, saved]
+    assert (cell / "eval" / "valid_unseen" / "results.json").is_file()
+
+
 def test_parallel_cells_share_the_cores_out():
     from alfredmat.grid import child_env
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
 import tomllib
 from pathlib import Path
 
@@ -124,6 +126,72 @@ def test_resume_refills_a_frozen_lms_cache_as_the_uninterrupted_run_held_it(tmp_
     assert all(torch.equal(full[t], resumed[t]) for t in full)
     a, b = read_checkpoint(tmp_path / "full")["model"], read_checkpoint(tmp_path / "cut")["model"]
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def _signal_during_step(monkeypatch, step: int, signum: int = signal.SIGTERM) -> None:
+    """Send this process `signum` while it trains step `step` (1-based), as a shutdown or Ctrl-C would."""
+    import alfredmat.train.loop as loop
+
+    real_step = loop.train_step
+
+    def signalling(state, batch, cfg, d):
+        if state.step + 1 == step:
+            os.kill(os.getpid(), signum)
+        return real_step(state, batch, cfg, d)
+
+    monkeypatch.setattr(loop, "train_step", signalling)
+
+
+@pytest.mark.parametrize("stop_at, kept", [(5, "step_00000005"), (6, None), (8, None)])
+def test_a_stop_signal_saves_the_step_and_the_resumed_run_equals_the_uninterrupted(
+        tmp_path, synthetic_shards, monkeypatch, stop_at: int, kept: str | None) -> None:
+    """SIGTERM mid-step: the step finishes, is checkpointed (an interim checkpoint between regular ones; the
+    regular one at an epoch's end or on the schedule), the run returns; resumed, it ends as the uninterrupted
+    run, its checkpoints the same (the interim one removed by the next regular save)."""
+    kw = {"epochs": 2, "data.batch_size": 3, "adversarial.alpha": 2, "model.dropout": 0.1, "lm.frozen": True,
+          "checkpoint_every": 4}  # 18 annotations / 3 = 6 steps an epoch: regular checkpoints 4, 6, 8, 12
+    run(_cfg(tmp_path / "full", synthetic_shards, **kw))
+    with monkeypatch.context() as m:
+        _signal_during_step(m, stop_at)
+        summary = run(_cfg(tmp_path / "cut", synthetic_shards, **kw))
+    ckpts = lambda run_dir: sorted(p.name for p in (run_dir / "checkpoints").glob("step_*"))
+    interim = tmp_path / "cut" / "checkpoints" / "interim"
+    assert (summary["step"], summary["stopped_by"]) == (stop_at, "SIGTERM")
+    assert read_checkpoint(tmp_path / "cut")["progress"]["step"] == stop_at
+    assert (interim.read_text().split() if interim.exists() else None) == ([kept] if kept else None)
+    assert len(_metrics(tmp_path / "cut")) == stop_at
+    assert run(resolve_config(str(tmp_path / "cut"), {}, resume=True), resume=True)["stopped_by"] == ""
+    drop = lambda ms: [{k: v for k, v in m.items() if k not in ("seconds", "steps_per_s")} for m in ms]
+    assert drop(_metrics(tmp_path / "full")) == drop(_metrics(tmp_path / "cut"))
+    a, b = read_checkpoint(tmp_path / "full")["model"], read_checkpoint(tmp_path / "cut")["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert ckpts(tmp_path / "cut") == ckpts(tmp_path / "full") == [f"step_{s:08d}" for s in (4, 6, 8, 12)]
+    assert not interim.exists()
+
+
+def test_a_second_stop_signal_ends_the_process_at_once(monkeypatch) -> None:
+    """The first Ctrl-C is a request; a second one (later than a repeat of the same delivery) raises as usual,
+    so a hung job can still be stopped; the handlers are restored."""
+    from alfredmat.util import interrupt
+
+    before = signal.getsignal(signal.SIGINT)
+    with pytest.raises(KeyboardInterrupt), interrupt.stop_requests() as request:
+        told: list[int] = []
+        request.listeners.append(told.append)
+        os.kill(os.getpid(), signal.SIGINT)
+        os.kill(os.getpid(), signal.SIGTERM)  # the same request delivered twice (a process group's signal)
+        assert (request.name, told) == ("SIGINT", [signal.SIGINT])
+        monkeypatch.setattr(interrupt, "SAME_REQUEST_S", 0.0)
+        os.kill(os.getpid(), signal.SIGINT)
+    assert signal.getsignal(signal.SIGINT) is before
+
+
+def test_cli_train_stopped_by_a_signal_says_how_to_continue(tmp_path, synthetic_shards, monkeypatch) -> None:
+    _signal_during_step(monkeypatch, 2)
+    result = _cli("--shards", str(synthetic_shards), "--out", str(tmp_path / "r"), "--lm", "tiny", "--epochs", "1",
+                  "--perturb", "none", "--no-progress")
+    assert result.exit_code == 128 + signal.SIGTERM, result.output
+    assert "stopped by SIGTERM after step 2" in result.output and "--resume" in result.output
 
 
 def test_a_longer_runs_checkpoint_at_epoch_e_is_an_e_epoch_runs_final(tmp_path, synthetic_shards) -> None:

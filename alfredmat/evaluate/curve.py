@@ -66,10 +66,13 @@ class CurveConfig:
 
 
 def checkpoint_steps(run: Path) -> list[tuple[int, Path]]:
-    """(step, step directory) of every checkpoint of the run, in step order."""
-    found = []
+    """(step, step directory) of every regular checkpoint of the run, in step order (not the interim one of a
+    run stopped between its checkpoints: the uninterrupted run has none there)."""
+    from alfredmat.train.checkpoint import interim_checkpoints
+
+    found, interim = [], interim_checkpoints(run / "checkpoints")
     for d in sorted((run / "checkpoints").glob("step_*")):
-        if (d / "checkpoint.pt").is_file() and d.name[5:].isdigit():
+        if (d / "checkpoint.pt").is_file() and d.name[5:].isdigit() and d.name not in interim:
             found.append((int(d.name[5:]), d))
     return found
 

@@ -175,12 +175,13 @@ def train_shards(shards: str) -> str:
 
 
 def cell_state(cfg: GridConfig, spec: CellSpec) -> str:
-    """done (both evaluations written), failed, partial (a run directory exists) or pending."""
+    """done (both evaluations written), failed, stopped (by a signal), partial (a run directory exists) or
+    pending."""
     run = cell_dir(cfg.out, spec)
     if all(r.exists() for r in eval_results(cfg, spec)):
         return "done"
-    if read_cell_record(run).get("status") == "failed":
-        return "failed"
+    if (status := read_cell_record(run).get("status")) in ("failed", "stopped"):
+        return status
     return "partial" if (run / "config.toml").exists() else "pending"
 
 

@@ -9,7 +9,9 @@ A cell is one (perturbation set, α, optimiser, seed). Its directory is an ordin
 output in GRID/logs/<cell>.log). Here the cells run in local processes, `--jobs` at a time;
 `alfredmat.grid.scheduler` (`--launcher submitit`) runs the same `run_cell` as one scheduler job per cell. A
 finished cell is skipped on a rerun, a half-trained one resumes from its checkpoint (`train --resume`),
-and a failing cell is recorded in its `cell.json` while the others go on.
+and a failing cell is recorded in its `cell.json` while the others go on. A SIGTERM or Ctrl-C is passed on
+to the running commands (`util/interrupt.py`): a training command saves the step it is on and ends, the cell
+is recorded as stopped, no further command starts, and a rerun continues where it stopped.
 """
 
 from __future__ import annotations
@@ -20,11 +22,13 @@ import shlex
 import shutil
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 from alfredmat.grid.cells import (
     GRID_FILE,
@@ -40,20 +44,61 @@ from alfredmat.grid.cells import (
     write_cell_record,
 )
 from alfredmat.grid.table import LiveTable
+from alfredmat.util.interrupt import StopRequest
 from alfredmat.util.io import atomic_write_text
 from alfredmat.util.provenance import record as provenance
 
 
+class Commands:
+    """The cells' running commands, so that a stop request reaches each of them exactly once (a second
+    signal would make a training command end without saving its step)."""
+
+    def __init__(self, stop: StopRequest) -> None:
+        self._stop, self._lock, self._live, self._told = stop, threading.Lock(), set(), set()
+
+    def run(self, argv: list[str], **popen: Any) -> int:
+        """Run a command to its end and return its exit status."""
+        with subprocess.Popen(argv, **popen) as process:
+            with self._lock:
+                self._live.add(process)
+                if self._stop.signal is not None:  # the request came as the command started
+                    self._tell(process, self._stop.signal)
+            try:
+                return process.wait()
+            except BaseException:  # this process is ending (a submitit job requeued): the command ends with it
+                process.kill()
+                raise
+            finally:
+                with self._lock:
+                    self._live.discard(process)
+
+    def send(self, signum: int) -> None:
+        """Pass a signal on to every running command (called from the main thread's signal handler)."""
+        with self._lock:
+            for process in self._live:
+                self._tell(process, signum)
+
+    def _tell(self, process: subprocess.Popen, signum: int) -> None:
+        if process.pid not in self._told:
+            self._told.add(process.pid)
+            process.send_signal(signum)
+
+
 def run_cell(cfg: GridConfig, spec: CellSpec, states: dict[str, str],
-             preexec: Callable[[], None] | None = None) -> str:
-    """Run one cell's chain of commands; returns the final status. `preexec` runs in each command's
-    process before it starts (the submitit launcher keeps the preemption signal away from the commands
-    and ties their lives to the job's)."""
+             preexec: Callable[[], None] | None = None, stop: StopRequest | None = None,
+             commands: Commands | None = None) -> str:
+    """Run one cell's chain of commands; returns the final status (done, failed, stopped). `preexec` runs in
+    each command's process before it starts (the submitit launcher keeps the preemption signal away from the
+    commands and ties their lives to the job's); `stop` ends the chain at a stop request."""
+    stop = stop or StopRequest()
+    commands = commands or Commands(stop)
     run = cell_dir(cfg.out, spec)
     prior = cell_state(cfg, spec)
     if prior == "done":
         states[spec.name] = "done (kept)"
         return "done"
+    if stop.signal is not None:  # the grid is stopping: a cell not begun stays as it is
+        return prior
     resume = (run / "checkpoints" / "last").is_file()
     done_before = done_record(run)
     trained = done_before is not None
@@ -73,13 +118,16 @@ def run_cell(cfg: GridConfig, spec: CellSpec, states: dict[str, str],
     for i, cmd in enumerate(cmds):
         if not todo[i]:
             continue
+        if stop.signal is not None:
+            return _stopped(run, spec, states, stop, "before it started", before + time.time() - t0)
         states[spec.name] = ("training" if i == 0 else f"eval {_eval_label(cmd)}")
         with log.open("a") as fh:
             fh.write(f"$ {shlex.join(cmd)}\n")
             fh.flush()
-            rc = subprocess.run([sys.executable, "-m", "alfredmat", *cmd[1:]], stdout=fh, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL, env=child_env(cfg.jobs),
-                                preexec_fn=preexec).returncode
+            rc = commands.run([sys.executable, "-m", "alfredmat", *cmd[1:]], stdout=fh, stderr=subprocess.STDOUT,
+                              stdin=subprocess.DEVNULL, env=child_env(cfg.jobs), preexec_fn=preexec)
+        if rc != 0 and stop.signal is not None:
+            return _stopped(run, spec, states, stop, f"during `{shlex.join(cmd)}`", before + time.time() - t0)
         if rc != 0:
             write_cell_record(run, "failed", f"`{shlex.join(cmd)}` exited {rc}; see {log}", before + time.time() - t0, spec)
             states[spec.name] = "failed"
@@ -87,6 +135,14 @@ def run_cell(cfg: GridConfig, spec: CellSpec, states: dict[str, str],
     write_cell_record(run, "done", "", before + time.time() - t0, spec)
     states[spec.name] = "done"
     return "done"
+
+
+def _stopped(run: Path, spec: CellSpec, states: dict[str, str], stop: StopRequest, when: str,
+             seconds: float) -> str:
+    """Record a cell ended by a stop request (a rerun continues it) and return its state."""
+    write_cell_record(run, "stopped", f"stopped by {stop.name} {when}; rerun the grid to continue", seconds, spec)
+    states[spec.name] = "stopped"
+    return "stopped"
 
 
 def _eval_label(cmd: list[str]) -> str:
@@ -110,8 +166,9 @@ def child_env(jobs: int, environ: dict[str, str] | None = None, cores: int | Non
 
 
 # --- the grid ------------------------------------------------------------------------------------
-def run_grid(cfg: GridConfig) -> dict[str, str]:
-    """Run every cell (up to `jobs` at once); returns cell name → final status."""
+def run_grid(cfg: GridConfig, stop: StopRequest | None = None) -> dict[str, str]:
+    """Run every cell (up to `jobs` at once); returns cell name → final status. A `stop` request (from
+    `util.interrupt.stop_requests`) is passed on to the running commands and ends the grid."""
     specs = cfg.specs()
     out = Path(cfg.out)
     for spec in specs:
@@ -123,8 +180,12 @@ def run_grid(cfg: GridConfig) -> dict[str, str]:
     out.mkdir(parents=True, exist_ok=True)
     record_invocation(out, cfg, specs)
     states = {s.name: cell_state(cfg, s) for s in specs}
+    stop = stop or StopRequest()
+    commands = Commands(stop)
+    stop.listeners.append(commands.send)
     with LiveTable(states, cfg.show_table), ThreadPoolExecutor(max_workers=cfg.jobs) as pool:
-        results = dict(zip([s.name for s in specs], pool.map(lambda s: run_cell(cfg, s, states), specs)))
+        results = dict(zip([s.name for s in specs],
+                           pool.map(lambda s: run_cell(cfg, s, states, stop=stop, commands=commands), specs)))
     update_grid_status(out, results)
     return results
 

@@ -142,7 +142,7 @@ def cell_status(cfg: GridConfig, spec: CellSpec, rec: dict | None, scheduler: di
     if local == "done":
         return CellStatus(name, "finished", rec["job_id"] if rec else "")
     if rec is None:
-        return CellStatus(name, "failed", "", _last_line(log)) if local == "failed" else CellStatus(name, "missing")
+        return CellStatus(name, "failed", "", _last_line(log)) if local in ("failed", "stopped") else CellStatus(name, "missing")
     jid = rec["job_id"]
     paths = JobPaths(rec["folder"], jid, 0)
     failed = CellStatus(name, "failed", jid, _last_line(log, paths.stderr) or "the job ended without a log")

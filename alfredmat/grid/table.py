@@ -18,7 +18,7 @@ class LiveTable:
         t = Table(title="alfredmat grid")
         t.add_column("cell")
         t.add_column("state")
-        colours = {"done": "green", "finished": "green", "failed": "red", "training": "yellow", "running": "yellow"}
+        colours = {"done": "green", "finished": "green", "failed": "red", "stopped": "magenta", "training": "yellow", "running": "yellow"}
         for name, st in self.states.items():
             t.add_row(name, f"[{colours.get(st.split(' ')[0], 'white')}]{st}")
         return t

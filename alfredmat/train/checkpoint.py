@@ -3,12 +3,15 @@
 A checkpoint is self-describing: checkpoints/step_NNNNNNNN/checkpoint.pt holds the model and LM
 configs, the tokenizer, the run's config, the weights, the optimiser, the progress and every rank's RNG
 state, so that `load_checkpoint` rebuilds model and tokenizer from the one file. The run directory's
-`checkpoints/last` names the newest step. Files load with `weights_only=True` (plain tensors and
+`checkpoints/last` names the newest step. An interim checkpoint (a run stopped by a signal between its
+regular checkpoints) is listed in `checkpoints/interim` and removed when the next regular one is written, so
+that a run stopped and resumed keeps the checkpoints of the uninterrupted run, which learning curves read. Files load with `weights_only=True` (plain tensors and
 containers only), and both files are written atomically.
 """
 
 from __future__ import annotations
 
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -47,18 +50,36 @@ def checkpoint_payload(state: TrainState, cfg: TrainConfig, rng: list[torch.Tens
             "rng": rng}
 
 
-def save_checkpoint(state: TrainState, cfg: TrainConfig, d: Dist) -> Path | None:
+INTERIM_FILE = "interim"
+
+
+def save_checkpoint(state: TrainState, cfg: TrainConfig, d: Dist, interim: bool = False) -> Path | None:
     """Rank 0 writes checkpoints/step_NNNNNNNN/checkpoint.pt then the `last` pointer, each atomically
-    (every rank takes part: the RNG states are gathered)."""
+    (every rank takes part: the RNG states are gathered). `interim`: a stop between regular checkpoints,
+    recorded for removal by the next regular save."""
     rng = rng_state(d)
     if not d.main:
         return None
     name = f"step_{state.step:08d}"
-    path = Path(cfg.out) / "checkpoints" / name / "checkpoint.pt"
+    root = Path(cfg.out) / "checkpoints"
+    path = root / name / "checkpoint.pt"
     with atomic_path(path) as tmp:
         torch.save(checkpoint_payload(state, cfg, rng), tmp)
-    atomic_write_text(Path(cfg.out) / "checkpoints" / "last", name + "\n")
+    atomic_write_text(root / "last", name + "\n")
+    earlier = interim_checkpoints(root)
+    if interim:
+        atomic_write_text(root / INTERIM_FILE, "".join(f"{n}\n" for n in sorted({*earlier, name})))
+    elif earlier:
+        for old in earlier - {name}:
+            shutil.rmtree(root / old, ignore_errors=True)
+        (root / INTERIM_FILE).unlink()
     return path
+
+
+def interim_checkpoints(root: Path) -> set[str]:
+    """Names of the interim checkpoints in a run's checkpoints/ directory."""
+    file = root / INTERIM_FILE
+    return set(file.read_text().split()) if file.is_file() else set()
 
 
 def has_checkpoint(run_dir: str | Path) -> bool:

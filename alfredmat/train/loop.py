@@ -2,7 +2,9 @@
 step, epochs with checkpoints, and `run`, the job behind `alfredmat train`.
 
 Exact resume: the data order is a function of (seed, epoch), the loader draws from its own generator,
-and a checkpoint holds every rank's RNG state, so a resumed run repeats the uninterrupted one.
+and a checkpoint holds every rank's RNG state, so a resumed run repeats the uninterrupted one. A SIGTERM
+or Ctrl-C stops the run after the step in progress with an interim checkpoint of that step
+(`util/interrupt.py`), which the next regular checkpoint replaces.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import time
 from dataclasses import asdict
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -38,6 +41,7 @@ from alfredmat.train.dist import (
     teardown_distributed,
 )
 from alfredmat.train.rundir import MetricsLog, check_run_dir, record_start, save_tiny_lm, write_record
+from alfredmat.util.interrupt import StopRequest, stop_requests
 from alfredmat.util.memory import keep_freed_memory
 from alfredmat.util.progress import Bar, progress_bar
 
@@ -160,8 +164,18 @@ def adversarial_summary(metrics: dict) -> str:
     return f"kl {metrics.get('kl', 0.0):.2g} gain {metrics.get('adv_gain', 0.0):+.2g} δ/φ l/g/s {ratios}"
 
 
-def _run_epoch(state: TrainState, ds: EpisodeDataset, cfg: TrainConfig, d: Dist, log: MetricsLog, bar: Bar) -> bool:
-    """Train the rest of epoch state.epoch; returns False when max_steps stopped the run."""
+def stop_requested(request: StopRequest, d: Dist) -> bool:
+    """Whether any rank was asked to stop (every rank must stop at the same step: a checkpoint gathers them)."""
+    if d.world == 1:
+        return request.signal is not None
+    flag = torch.tensor([0.0 if request.signal is None else 1.0], device=d.device)
+    dist.all_reduce(flag, op=dist.ReduceOp.MAX)
+    return bool(flag.item())
+
+
+def _run_epoch(state: TrainState, ds: EpisodeDataset, cfg: TrainConfig, d: Dist, log: MetricsLog, bar: Bar,
+               request: StopRequest) -> str:
+    """Train the rest of epoch state.epoch; returns what ended it: "epoch", "budget" (max_steps) or "stop"."""
     from torch.utils.data import DataLoader
 
     batches = epoch_batches(len(ds), cfg.data.batch_size, cfg.seed, state.epoch, d)
@@ -170,6 +184,7 @@ def _run_epoch(state: TrainState, ds: EpisodeDataset, cfg: TrainConfig, d: Dist,
     generator = torch.Generator().manual_seed(cfg.seed * 1000 + state.epoch)
     loader = DataLoader(ds, batch_sampler=batches[state.batch_in_epoch:], num_workers=cfg.data.workers,
                         collate_fn=Collator(state.tokenizer, state.model.cfg.max_text_len), generator=generator)
+    ended = "epoch"
     for batch in loader:
         start = time.perf_counter()
         metrics = train_step(state, batch.to(d.device), cfg, d)
@@ -181,16 +196,25 @@ def _run_epoch(state: TrainState, ds: EpisodeDataset, cfg: TrainConfig, d: Dist,
         bar(1, loss=f"loss {metrics['loss']:.3f}", adv=adversarial_summary(metrics))
         if cfg.max_steps and state.step >= cfg.max_steps:
             save_checkpoint(state, cfg, d)
-            return False
-        if cfg.checkpoint_every and state.step % cfg.checkpoint_every == 0:
+            return "budget"
+        regular = bool(cfg.checkpoint_every) and state.step % cfg.checkpoint_every == 0
+        if regular:
             save_checkpoint(state, cfg, d)
+        if stop_requested(request, d):
+            if state.batch_in_epoch == len(batches):  # the epoch's last step: the epoch's checkpoint below
+                ended = "stop"
+                break
+            if not regular:
+                save_checkpoint(state, cfg, d, interim=True)
+            return "stop"
     state.epoch, state.batch_in_epoch = state.epoch + 1, 0
     save_checkpoint(state, cfg, d)
-    return True
+    return ended
 
 
 def run(cfg: TrainConfig, resume: bool = False) -> dict:
-    """Train per `cfg` (continuing the run's last checkpoint when `resume`); returns a summary."""
+    """Train per `cfg` (continuing the run's last checkpoint when `resume`); returns a summary, whose
+    `stopped_by` names the signal that stopped the run early ("" when it ran to its budget)."""
     keep_freed_memory()
     d = setup_distributed(cfg.device)
     if cfg.data.batch_size % d.world:
@@ -205,23 +229,33 @@ def run(cfg: TrainConfig, resume: bool = False) -> dict:
         dist.barrier()
     finished = False
     try:
-        state = setup(cfg, d, payload, fresh)
-        if d.main:
-            record_start(run_dir, state.step)
-        ds = EpisodeDataset(split)
-        if payload is not None and (replayed := replay_language_cache(state, ds, cfg, d)) and d.main:
-            print(f"alfredmat: resumed at step {state.step}: the frozen LM's instruction cache refilled from "
-                  f"the {replayed} batches that first held its instructions", flush=True)
-        log = MetricsLog(run_dir, d, state.step if resume else None)
-        per_epoch = len(epoch_batches(len(ds), cfg.data.batch_size, cfg.seed, 0, d))
-        total = cfg.epochs * per_epoch if not cfg.max_steps else min(cfg.max_steps, cfg.epochs * per_epoch)
-        with progress_bar("train", total, "steps", enabled=cfg.progress and d.main, done=state.step,
-                          fields={"loss": "loss -", "adv": ""}) as bar:
-            while state.epoch < cfg.epochs and not (cfg.max_steps and state.step >= cfg.max_steps):
-                if not _run_epoch(state, ds, cfg, d, log, bar):
-                    break
+        with stop_requests() as request:
+            state = setup(cfg, d, payload, fresh)
+            ended = train_epochs(cfg, d, state, EpisodeDataset(split), run_dir, payload is not None, resume, request)
         finished = True
     finally:
         teardown_distributed(d, finished)
     return {"step": state.step, "epoch": state.epoch, "run_dir": str(run_dir),
-            "checkpoint": str(resolve_checkpoint(run_dir)) if d.main else ""}
+            "checkpoint": str(resolve_checkpoint(run_dir)) if d.main else "",
+            "stopped_by": request.name if ended == "stop" else ""}
+
+
+def train_epochs(cfg: TrainConfig, d: Dist, state: TrainState, ds: EpisodeDataset, run_dir: Path, restored: bool,
+                 resume: bool, request: StopRequest) -> str:
+    """Train from the state's step until the budget or a stop request; returns what ended it ("budget", "stop")."""
+    if d.main:
+        record_start(run_dir, state.step)
+    if restored and (replayed := replay_language_cache(state, ds, cfg, d)) and d.main:
+        print(f"alfredmat: resumed at step {state.step}: the frozen LM's instruction cache refilled from "
+              f"the {replayed} batches that first held its instructions", flush=True)
+    log = MetricsLog(run_dir, d, state.step if resume else None)
+    per_epoch = len(epoch_batches(len(ds), cfg.data.batch_size, cfg.seed, 0, d))
+    total = cfg.epochs * per_epoch if not cfg.max_steps else min(cfg.max_steps, cfg.epochs * per_epoch)
+    ended = "budget"
+    with progress_bar("train", total, "steps", enabled=cfg.progress and d.main, done=state.step,
+                      fields={"loss": "loss -", "adv": ""}) as bar:
+        while state.epoch < cfg.epochs and not (cfg.max_steps and state.step >= cfg.max_steps):
+            ended = _run_epoch(state, ds, cfg, d, log, bar, request)
+            if ended != "epoch":
+                break
+    return ended
