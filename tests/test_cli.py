@@ -140,6 +140,31 @@ def test_grid_checks_every_cell_first_and_a_dry_run_writes_nothing(tmp_path) -> 
         assert why in res.stderr and not out.exists()
     res = runner.invoke(app, base + ["--perturb", "none", "--perturb", "l,g,s"])
     assert res.exit_code == 0 and "alfredmat train" in res.stdout and not out.exists()
+    res = runner.invoke(app, base + ["--perturb", "l,g,s", "--adv-impl", "fast"])
+    _one_line_error(res, 2)
+    assert "unknown implementation 'fast'" in res.stderr
+
+
+def test_grid_crosses_the_implementations_for_the_two_by_two() -> None:
+    """--adv-impl fused,naive × --adv-optimizer mat,rdrop: MAT fused and naive, R-Drop (naive only); each cell's
+    train command names its implementation where it is not the optimiser's default, and train reads it so."""
+    from alfredmat.grid.cells import cell_commands, grid_config
+    from alfredmat.grid.config import GridCommand
+    from alfredmat.train import resolve_config
+
+    cfg = grid_config(GridCommand("g", "s", "r", perturb=("none", "l,g,s"), adv_optimizer=("mat", "rdrop"),
+                                  adv_impl=("fused", "naive")))
+    specs = cfg.specs()
+    assert [s.name for s in specs] == ["hlsm-s0", "mat-lgs-a7-s0", "mat-lgs-a7-naive-s0", "rdrop-lgs-a7-s0"]
+    impls = []
+    for spec in specs:
+        train = cell_commands(cfg, spec, resume=False)[0]
+        flags = dict(zip(train[2::2], train[3::2]))
+        impls.append(flags.get("--adv-impl"))
+        if "--perturb" in flags and flags["--perturb"] != "none":
+            overrides = {"adversarial.optimizer": flags["--adv-optimizer"], "adversarial.impl": flags.get("--adv-impl", "auto")}
+            impls[-1] = (impls[-1], resolve_config("out", overrides).adversarial.implementation)
+    assert impls == [None, (None, "fused"), ("naive", "naive"), (None, "naive")]
 
 
 def test_eval_results_on_stdout_bar_on_stderr_and_json(tiny_alfred, tmp_path) -> None:

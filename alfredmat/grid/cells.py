@@ -15,7 +15,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from alfredmat.alfred.language_profiles import load_language_profile
-from alfredmat.condition import parse_perturb
+from alfredmat.condition import default_impl, parse_perturb
 from alfredmat.evaluate.config import default_out
 from alfredmat.evaluate.subgoals import RESULTS_FILE as SUBGOAL_RESULTS
 from alfredmat.grid.config import CellSpec, GridCommand, GridConfig
@@ -78,9 +78,13 @@ def check_cells(cfg: GridConfig) -> None:
             raise ValueError(f"grid cell ({cell}): {str(e).removeprefix('AdversarialConfig: ')}") from None
 
 
-def cells_from_axes(perturbs: list[str], alphas: list[int], optimizers: list[str]) -> list[dict]:
-    """The full product of the given axes."""
-    return [{"perturb": p, "alpha": a, "optimizer": o} for p, a, o in itertools.product(perturbs, alphas, optimizers)]
+def cells_from_axes(perturbs: list[str], alphas: list[int], optimizers: list[str],
+                    impls: list[str] = ("auto",)) -> list[dict]:
+    """The product of the given axes; an implementation other than auto is named in its cell (rdrop × fused,
+    which train refuses, is left out: rdrop's fused passes would be identical)."""
+    return [{"perturb": p, "alpha": a, "optimizer": o, **({"impl": i} if i != "auto" else {})}
+            for p, a, o, i in itertools.product(perturbs, alphas, optimizers, impls)
+            if not (o == "rdrop" and i == "fused")]
 
 
 def read_spec(path: str) -> dict:
@@ -96,7 +100,7 @@ def read_spec(path: str) -> dict:
     cells = list(PRESETS[g["preset"]]) if "preset" in g else []
     if "perturb" in g:
         cells += cells_from_axes(list(g["perturb"]), list(integers(g.get("alpha", [7]), f"{path}: alpha")),
-                                 list(g.get("adv_optimizer", ["mat"])))
+                                 list(g.get("adv_optimizer", ["mat"])), list(g.get("adv_impl", ["auto"])))
     return {"cells": cells, "seeds": integers(g.get("seeds", [0]), f"{path}: seeds"),
             "steps": tuple(str(s) for s in g.get("step", [])),
             "eval_perception": tuple(str(s) for s in g.get("eval_perception", [])),
@@ -108,7 +112,7 @@ def read_spec(path: str) -> dict:
 
 def grid_config(cmd: GridCommand) -> GridConfig:
     """The grid `alfredmat grid`'s options describe: the spec's cells, then the preset's, then the axes'
-    (--perturb × --alpha × --adv-optimizer); a spec's seeds, steps and profiles replace the options', its
+    (--perturb × --alpha × --adv-optimizer × --adv-impl); a spec's seeds, steps and profiles replace the options', its
     train and eval args come before theirs. A ValueError for anything unusable, before anything runs."""
     if any(not p.strip() for p in cmd.perturb):
         raise ValueError("--perturb '': empty; give any of l, g, s (e.g. l,g,s), or none for no perturbation")
@@ -119,7 +123,8 @@ def grid_config(cmd: GridCommand) -> GridConfig:
             raise ValueError(f"unknown preset {cmd.preset!r} (choose from {', '.join(PRESETS)})")
         cells += PRESETS[cmd.preset]
     if cmd.perturb:
-        cells += cells_from_axes(list(cmd.perturb), list(integers(cmd.alpha, "--alpha")), list(cmd.adv_optimizer))
+        cells += cells_from_axes(list(cmd.perturb), list(integers(cmd.alpha, "--alpha")), list(cmd.adv_optimizer),
+                                 list(cmd.adv_impl))
     return GridConfig(cmd.out, cmd.shards, cmd.alfred_root, cells, extra.get("seeds") or integers(cmd.seeds, "--seeds"),
                       cmd.jobs, tuple(extra.get("train_args", ())) + tuple(shlex.split(cmd.train_args)),
                       tuple(extra.get("eval_args", ())) + tuple(shlex.split(cmd.eval_args)), cmd.dry_run,
@@ -137,6 +142,8 @@ def cell_commands(cfg: GridConfig, spec: CellSpec, resume: bool) -> list[list[st
              "--seed", str(spec.seed)]
     if not c.baseline:
         train += ["--alpha", str(c.alpha), "--adv-optimizer", c.optimizer, "--step", c.step]
+        if c.impl != default_impl(c.optimizer):
+            train += ["--adv-impl", c.impl]
         if c.epsilon_ratio:
             train += ["--epsilon-ratio", f"{c.epsilon_ratio:g}"]
     train += list(cfg.train_args) + (["--resume"] if resume else [])

@@ -89,7 +89,8 @@ class GridConfig:
         """Every cell, seeds innermost; duplicates removed (the baseline ignores α, optimiser and step)."""
         out: dict[str, CellSpec] = {}
         for c, step, seed in itertools.product(self.cells, self.steps, self.seeds):
-            cond = Condition(c["perturb"], int(c["alpha"]), c["optimizer"], step, float(c.get("epsilon_ratio", 0.0)))
+            cond = Condition(c["perturb"], int(c["alpha"]), c["optimizer"], step, float(c.get("epsilon_ratio", 0.0)),
+                             impl=c.get("impl", "auto"))
             spec = CellSpec(cond, seed)
             out.setdefault(spec.name, spec)
         return list(out.values())
@@ -178,6 +179,8 @@ class GridCommand:
         perturb: a perturbation set (l,g,s subset or none); repeat the option.
         alpha: alphas, crossed with the perturbation sets.
         adv_optimizer: optimisers: mat, villa, reference, rdrop.
+        adv_impl: implementations, crossed with the optimisers: auto (each optimiser's default), fused,
+            naive; rdrop runs naive only (its fused passes would be identical), so rdrop × fused is left out.
         seeds: seeds of every cell.
         step: MAT steps: literal (the paper's unit step, the default), scaled (η × unit direction); crossed
             with every cell.
@@ -213,6 +216,7 @@ class GridCommand:
     perturb: tuple[str, ...] = field(default=(), metadata=flag(multiple=True))
     alpha: tuple[str, ...] = (str(AdversarialConfig.alpha),)
     adv_optimizer: tuple[str, ...] = (AdversarialConfig.optimizer,)
+    adv_impl: tuple[str, ...] = ("auto",)
     seeds: tuple[str, ...] = tuple(map(str, GridConfig.seeds))
     step: tuple[str, ...] = GridConfig.steps
     eval_perception: tuple[str, ...] = GridConfig.eval_perception
