@@ -11,6 +11,7 @@ import itertools
 import json
 import shlex
 import tomllib
+from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 
@@ -78,8 +79,8 @@ def check_cells(cfg: GridConfig) -> None:
             raise ValueError(f"grid cell ({cell}): {str(e).removeprefix('AdversarialConfig: ')}") from None
 
 
-def cells_from_axes(perturbs: list[str], alphas: list[int], optimizers: list[str],
-                    impls: list[str] = ("auto",)) -> list[dict]:
+def cells_from_axes(perturbs: Sequence[str], alphas: Sequence[int], optimizers: Sequence[str],
+                    impls: Sequence[str] = ("auto",)) -> list[dict]:
     """The product of the given axes; an implementation other than auto is named in its cell (rdrop × fused,
     which train refuses, is left out: rdrop's fused passes would be identical)."""
     return [{"perturb": p, "alpha": a, "optimizer": o, **({"impl": i} if i != "auto" else {})}

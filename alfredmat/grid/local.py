@@ -71,6 +71,7 @@ class Commands:
             finally:
                 with self._lock:
                     self._live.discard(process)
+                    self._told.discard(process)
 
     def send(self, signum: int) -> None:
         """Pass a signal on to every running command (called from the main thread's signal handler)."""
@@ -79,8 +80,8 @@ class Commands:
                 self._tell(process, signum)
 
     def _tell(self, process: subprocess.Popen, signum: int) -> None:
-        if process.pid not in self._told:
-            self._told.add(process.pid)
+        if process not in self._told:  # the process itself, not its pid, which the system may reuse
+            self._told.add(process)
             process.send_signal(signum)
 
 
