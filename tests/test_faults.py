@@ -23,6 +23,7 @@ from typer.testing import CliRunner
 from alfredmat.cli import app
 from alfredmat.evaluate.job import EvalConfig
 from alfredmat.evaluate.job import run as evaluate
+from alfredmat.sim import WORLD_VERSION
 
 REPO = Path(__file__).resolve().parents[1]
 runner = CliRunner()
@@ -186,11 +187,42 @@ def test_a_run_evaluated_on_another_root_is_an_error_unless_stated(model_run, ti
     assert inputs["inventory"]["path"] == str(tmp_path / "shards" / "inventory.json")
 
 
+def _as_older_world(shards: Path) -> None:
+    """Make a shard split look replayed before world versions were numbered (its manifest without the key)."""
+    m = json.loads((shards / "manifest.json").read_text())
+    m.pop("world_version")
+    (shards / "manifest.json").write_text(json.dumps(m))
+
+
+def test_shards_of_another_world_are_an_error_unless_stated(model_run, tiny_alfred, tmp_path):
+    """The F1 of shards replayed under other world rules is scored on maps no episode sees: found next to the
+    run they are refused (one line naming the manifest), stated they are used with a warning; a run trained on
+    another world's maps is evaluated and says so in results.json's inputs.world."""
+    shards = tmp_path / "shards"
+    shutil.copytree(tiny_alfred[1], shards)
+    _as_older_world(shards / "valid_unseen")
+    _as_older_world(shards / "train")
+    run = copy_run(model_run, tmp_path / "run")
+    cfg = run / "config.toml"
+    cfg.write_text(cfg.read_text().replace(str(tiny_alfred[1] / "train"), str(shards / "train")))
+    out = tmp_path / "ev"
+    args = ("eval", "--run", run, "--split", "unseen", "--alfred-root", tiny_alfred[0], "--out", out, "--limit", "2",
+            "--no-progress")
+    line = one_error_line(cli(*args))
+    assert str(shards / "valid_unseen" / "manifest.json") in line and "world version 1" in line
+    assert "preprocess" in line and not out.exists()
+    res = cli(*args, "--shards", shards / "valid_unseen")
+    assert res.exit_code == 0, res.output
+    world = json.loads((out / "results.json").read_text())["inputs"]["world"]
+    assert world == {"version": WORLD_VERSION, "eval_shards": 1, "training_shards": 1} and WORLD_VERSION >= 2
+
+
 def test_the_same_root_records_its_inputs(model_run, tiny_alfred, tmp_path):
     res = evaluate(EvalConfig(str(tiny_alfred[0]), "unseen", str(tmp_path / "ev"), "model", run=str(model_run), limit=2))
     assert res["inputs"]["shards"]["path"] == str(tiny_alfred[1] / "valid_unseen")
     assert res["inputs"]["shards"]["stated"] is False and res["inputs"]["shards"]["trials_not_in_root"] == 0
     assert res["inputs"]["inventory"]["digest"] == json.loads((tiny_alfred[1] / "inventory.json").read_text())["digest"]
+    assert res["inputs"]["world"]["eval_shards"] == res["inputs"]["world"]["training_shards"] == WORLD_VERSION
 
 
 @pytest.mark.parametrize("command", ["train", "grid"])

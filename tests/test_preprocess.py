@@ -21,6 +21,7 @@ from alfredmat.alfred.trajectory import parse_object_id
 from alfredmat.alfred.vocab import CLASS_INDEX
 from alfredmat.preprocess.manifest import Manifest
 from alfredmat.preprocess.run import PreprocessConfig, run
+from alfredmat.sim import WORLD_VERSION
 
 EXPECTED = {
     "valid_unseen": (255, 821, {"PickupObject": 459, "PutObject": 404, "OpenObject": 291, "CloseObject": 294,
@@ -200,6 +201,29 @@ def test_truncated_shard_is_redone(alfred_root, tmp_path):
     victim.write_bytes(victim.read_bytes()[:100])
     run(cfg)
     assert {p.name: p.read_bytes() for p in d.glob("*.parquet")} == before
+
+
+def test_a_chunk_of_an_older_world_is_redone(alfred_root, tmp_path):
+    """A rerun keeps finished chunks only if they were replayed under this world's rules: a chunk whose record
+    has no world version (made before the rules were numbered) is replayed again, though its shards read."""
+    root, _ = _mini_root(Path(alfred_root), tmp_path / "root", n=6)
+    cfg = PreprocessConfig(str(root), str(tmp_path / "out"), ("valid_unseen",), workers=1, chunk_size=2,
+                           show_progress=False)
+    run(cfg)
+    d = tmp_path / "out" / "valid_unseen"
+    before = {p.name: p.read_bytes() for p in d.glob("*.parquet")}
+    record = d / ".chunks" / "chunk-00000.json"
+    older = json.loads(record.read_text())
+    assert older.pop("world_version") == WORLD_VERSION
+    record.write_text(json.dumps(older))
+    shutil.copy(d / "subgoals-00001.parquet", d / "subgoals-00000.parquet")  # readable, but another chunk's rows
+    run(cfg)
+    assert {p.name: p.read_bytes() for p in d.glob("*.parquet")} == before
+    assert Manifest.read(d).world_version == WORLD_VERSION
+    m = json.loads((d / "manifest.json").read_text())
+    m.pop("world_version")
+    (d / "manifest.json").write_text(json.dumps(m))
+    assert Manifest.read(d).world_version == 1  # a manifest without the number is the world before numbering
 
 
 def test_resume_after_kill_is_byte_identical(alfred_root, tmp_path):

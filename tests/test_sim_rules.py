@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from sim_helpers import oid, runner, tiny_world
 
 from alfredmat.alfred.geometry import Pose
@@ -39,6 +40,55 @@ def test_put_into_incompatible_receptacle_fails():
     assert interact(w, "PutObject", oid(w, "Fridge")) == "Fridge is closed"
     assert interact(w, "PutObject", oid(w, "Pot")) is None
     assert oid(w, "Apple") in w.objects[oid(w, "Pot")].contents and w.held is None
+
+
+def test_a_put_object_rests_where_alfreds_images_show_it():
+    """A fridge's position is its base (objectId y = 0.00): the apple put in it from horizon 30 rests at the
+    height the shipped table fitted for a fridge at that horizon (read here from the JSON file), in the agent's
+    view; at the pivot's height (the old rule) it would lie out of that view. A raised pivot (the microwave's)
+    is where contents rest and is kept."""
+    import json
+
+    from alfredmat.alfred.landing import LANDING_FILE
+
+    w = tiny_world()
+    apple, fridge = oid(w, "Apple"), oid(w, "Fridge")
+    interact(w, "PickupObject", apple)
+    interact(w, "OpenObject", fridge)
+    assert w.pose.horizon == 30 and interact(w, "PutObject", fridge) is None
+    fitted = json.loads(LANDING_FILE.read_text())["heights"]["Fridge"]["30"]["dy"]
+    assert fitted > 0.5 and w.objects[apple].position[1] == pytest.approx(0.0 + fitted)
+    x, y, z = w.objects[apple].position
+    assert w.camera().in_view(np.array([[x, y, z], [x, 0.0, z]])).tolist() == [True, False]
+    interact(w, "PickupObject", oid(w, "Knife"))
+    interact(w, "OpenObject", oid(w, "Microwave"))
+    assert interact(w, "PutObject", oid(w, "Microwave")) is None
+    assert w.objects[oid(w, "Knife")].position[1] == 0.9
+
+
+@pytest.mark.parametrize("horizon", [-30, -15, 0, 15, 45])
+def test_without_evidence_a_put_object_rests_in_view_within_the_content_range(horizon):
+    """At a horizon the table has no fridge height for, the apple rests within the fridge's content range
+    (the priors' JSON file) and inside the agent's view (the camera's own projection, not the rule's
+    arithmetic), as near the typical content height as that allows."""
+    import json
+
+    from alfredmat.alfred.containment import PRIORS_FILE
+    from alfredmat.alfred.landing import LANDING_FILE
+
+    assert str(horizon) not in json.loads(LANDING_FILE.read_text())["heights"]["Fridge"]
+    prior = json.loads(PRIORS_FILE.read_text())["Fridge"]
+    w = tiny_world()
+    apple, fridge = oid(w, "Apple"), oid(w, "Fridge")
+    interact(w, "PickupObject", apple)
+    interact(w, "OpenObject", fridge)
+    w.pose = Pose(w.pose.x, w.pose.z, w.pose.rotation, horizon)
+    assert interact(w, "PutObject", fridge) is None
+    x, y, z = w.objects[apple].position
+    assert prior["dy_lo"] - 1e-9 <= y <= prior["dy_hi"] + 1e-9
+    assert w.camera().in_view(np.array([[x, y, z]])).tolist() == [True]
+    if w.camera().in_view(np.array([[x, prior["dy_typical"], z]]))[0]:
+        assert y == pytest.approx(prior["dy_typical"])  # nothing to move: the typical height is seen
 
 
 def test_knife_goes_anywhere_like_alfreds_planner():

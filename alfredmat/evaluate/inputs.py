@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 from alfredmat.alfred.inventory import INVENTORY_FILE, Inventory, inventory_for
 from alfredmat.alfred.splits import AlfredRoot, Episode
+from alfredmat.sim import WORLD_VERSION
 from alfredmat.util.errors import UnreadableFileError, read_toml
 from alfredmat.util.log import get_logger
 
@@ -67,8 +68,8 @@ def shards_inventory(cfg: EvalConfig) -> str | None:
     return str(cand) if cand is not None and cand.is_file() else None
 
 
-def _shard_trials(shards: Path) -> tuple[set[str], str]:
-    """The trial ids a shard directory holds and the root its manifest names."""
+def _shard_trials(shards: Path) -> tuple[set[str], str, int]:
+    """The trial ids a shard directory holds, the root its manifest names and the world it was replayed in."""
     import pyarrow.parquet as pq
 
     from alfredmat.preprocess.manifest import MANIFEST_FILE, Manifest
@@ -85,7 +86,17 @@ def _shard_trials(shards: Path) -> tuple[set[str], str]:
         except (OSError, ValueError, KeyError) as e:  # pyarrow's errors are OSError / ValueError subclasses
             raise UnreadableFileError(f, f"unreadable Parquet file ({str(e).splitlines()[0]}); re-run "
                                          "`alfredmat preprocess`") from None
-    return trials, str(m.source_root)
+    return trials, str(m.source_root), m.world_version
+
+
+def training_world(cfg: EvalConfig) -> int | None:
+    """The world version of the run's training shards (their manifest; 1 when it has none), None without them."""
+    from alfredmat.preprocess.manifest import MANIFEST_FILE, Manifest
+
+    train_dir = training_shards(cfg)
+    if train_dir is None or not (train_dir / MANIFEST_FILE).is_file():
+        return None
+    return Manifest.read(train_dir).world_version
 
 
 def _scene(ar: AlfredRoot, ep: Episode) -> int | None:
@@ -129,7 +140,7 @@ def resolve_inputs(cfg: EvalConfig, ar: AlfredRoot, episodes: list[Episode], wit
     problems: list[tuple[str, bool]] = []  # (what does not match, whether the user stated that input)
     shards = shards_for(cfg) if cfg.policy == "model" and with_shards else None
     if shards is not None:
-        trials, source = _shard_trials(shards)
+        trials, source, world = _shard_trials(shards)
         ours = {e.task.split("/")[-1] for e in episodes}
         foreign = trials - {e.task.split("/")[-1] for e in ar.episodes(cfg.split)}
         record["shards"] = {"path": str(shards), "source_root": source, "stated": bool(cfg.shards),
@@ -139,6 +150,18 @@ def resolve_inputs(cfg: EvalConfig, ar: AlfredRoot, episodes: list[Episode], wit
             problems.append((f"the {cfg.split} shards {shards} (made from {source}) hold {len(foreign)} of "
                              f"{len(trials)} trials that {ar.root}'s {cfg.split} does not have; pass --shards DIR "
                              "(this root's shards)", bool(cfg.shards)))
+        if world != WORLD_VERSION:
+            why = (f"{shards}/manifest.json: replayed in world version {world}, this alfredmat's world is version "
+                   f"{WORLD_VERSION}, so the F1 would be scored on maps no episode sees")
+            if not cfg.shards:
+                raise InputMismatchError(f"{why}; re-run `alfredmat preprocess` (or pass --shards DIR)")
+            log.warning(f"alfredmat: {why}: used as stated")
+    trained_in = training_world(cfg) if cfg.policy == "model" else None
+    record["world"] = {"version": WORLD_VERSION, "eval_shards": world if shards is not None else None,
+                       "training_shards": trained_in}
+    if trained_in is not None and trained_in != WORLD_VERSION:
+        log.warning(f"alfredmat: {training_shards(cfg)}: the run was trained on maps of world version {trained_in}, "
+                    f"evaluated in world version {WORLD_VERSION} (recorded in results.json's inputs.world)")
     inv_path = cfg.inventory or shards_inventory(cfg)
     inventory = inventory_for(ar.root, inv_path)
     scenes = {s for s in (_scene(ar, e) for e in episodes) if s is not None}

@@ -10,6 +10,7 @@ from pathlib import Path
 from alfredmat.alfred import geometry as g
 from alfredmat.alfred.vocab import ARGUMENT_CLASSES, SUBGOAL_TYPES
 from alfredmat.preprocess.schema import FORMAT_VERSION
+from alfredmat.sim import WORLD_VERSION
 from alfredmat.util.errors import UnreadableFileError, read_json
 from alfredmat.util.io import atomic_write_text
 
@@ -60,6 +61,7 @@ class Manifest:
     inventory: dict = field(default_factory=dict)  # the static-object inventory used: file, digest, provenance
     note: str = ""
     perception: dict = field(default_factory=dict)  # the maps' noisy perception profile; {} (absent): the oracle
+    world_version: int = WORLD_VERSION  # the world's rules the maps were replayed in (absent: 1, before numbering)
 
     def write(self, directory: Path) -> None:
         """Write atomically (last, after every shard); oracle shards carry no `perception` key, as before."""
@@ -81,6 +83,7 @@ class Manifest:
         except OSError as e:
             raise ManifestError(path, f"cannot read manifest ({e})") from None
         check_version(str(raw.get("format_version", "0")), path)
+        raw.setdefault("world_version", 1)
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(raw) - known)
         if unknown:

@@ -27,6 +27,7 @@ from alfredmat.preprocess.config import PreprocessConfig  # defined there (torch
 from alfredmat.preprocess.manifest import Manifest
 from alfredmat.preprocess.schema import SCHEMAS, TABLES, shard_name
 from alfredmat.preprocess.worker import TaskJob, TaskResult, process_task
+from alfredmat.sim import WORLD_VERSION
 from alfredmat.util.errors import read_json
 from alfredmat.util.io import atomic_path, atomic_write_text
 from alfredmat.util.log import get_logger
@@ -120,11 +121,12 @@ def _record_path(out: Path, index: int) -> Path:
 
 
 def _chunk_done(out: Path, index: int, digest: str, perception: dict | None) -> bool:
-    """A chunk is done when its record exists, was made with this inventory and perception, and every
-    shard it lists is a readable Parquet file."""
+    """A chunk is done when its record exists, was made with this inventory, perception and world (a chunk of
+    an older world, whose record has no number, is redone), and every shard it lists is a readable Parquet file."""
     try:
         rec = _read_record(out, index)
-        if rec.get("inventory") != digest or rec.get("perception") != perception:
+        if (rec.get("inventory") != digest or rec.get("perception") != perception
+                or rec.get("world_version", 1) != WORLD_VERSION):
             return False
         for name in rec["files"].values():
             pq.read_metadata(out / name)
@@ -151,7 +153,7 @@ def _write_chunk(out: Path, index: int, results: list[TaskResult], digest: str, 
         if rows[table]:
             files[table] = shard_name(table, index)
             write_table(out / files[table], table, rows[table])
-    record = {"index": index, "inventory": digest, "files": files, "counts": counts,
+    record = {"index": index, "inventory": digest, "world_version": WORLD_VERSION, "files": files, "counts": counts,
               "rejected": [x for r in results for x in r.rejects],
               "scenes": sorted({r.scene_num for r in results if r.scene_num is not None and r.trajectory})}
     if perception is not None:

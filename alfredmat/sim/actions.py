@@ -14,7 +14,9 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from alfredmat.alfred.geometry import Pose
+from alfredmat.alfred.containment import shipped_priors
+from alfredmat.alfred.geometry import FOV_DEG, Pose
+from alfredmat.alfred.landing import shipped_landing_heights
 from alfredmat.alfred.vocab import KNIVES, accepts
 from alfredmat.sim.reach import reach_failure
 from alfredmat.sim.state import Vec3, World, WorldObject
@@ -88,19 +90,48 @@ def _put(w: World, r: WorldObject, reach: ReachRule) -> str | None:
     if why:
         return why
     w.attach(held.object_id, r.object_id)
-    w.move(held.object_id, _landing(w.pose, r.position))
+    w.move(held.object_id, _landing(w, r))
     w.held = None
     return None
 
 
-def _landing(pose: Pose, rec: Vec3) -> Vec3:
-    """Where THOR leaves a put object: on the receptacle, on the side facing the agent."""
-    dx, dz = rec[0] - pose.x, rec[2] - pose.z
+BASE_PIVOT_MAX_M = 0.3  # a receptacle whose pivot is this low stands on the floor: its pivot is its base
+BASE_LIFT_MIN_M = 0.3  # ... and contents resting this far above such a pivot mean it is not its surface
+VIEW_MARGIN_DEG = 5.0  # a height without evidence is kept this far inside the top and bottom of the view
+
+
+def _landing(w: World, r: WorldObject) -> Vec3:
+    """Where THOR leaves a put object: on the receptacle, on the side facing the agent (at most PUT_NEAR_M
+    away), at `landing_height`."""
+    rec = r.position
+    dx, dz = rec[0] - w.pose.x, rec[2] - w.pose.z
     dh = math.hypot(dx, dz)
-    if dh <= PUT_NEAR_M:
-        return rec
-    k = PUT_NEAR_M / dh
-    return (pose.x + dx * k, rec[1], pose.z + dz * k)
+    x, z = (rec[0], rec[2]) if dh <= PUT_NEAR_M else (w.pose.x + dx * PUT_NEAR_M / dh, w.pose.z + dz * PUT_NEAR_M / dh)
+    return (x, landing_height(r.object_type, rec[1], w.pose.horizon, w.camera_height, min(dh, PUT_NEAR_M)), z)
+
+
+def landing_height(rec_type: str, pivot_y: float, horizon: int, camera_y: float, distance: float) -> float:
+    """The height a put object rests at. A receptacle's pivot is where its contents rest (counters, microwaves,
+    sinks, shelves, every receptacle of the generated mini-ALFRED) unless the receptacle stands on the floor
+    with its pivot at its base and its contents well above it (fridges, tables, desks, dressers, beds, sofas:
+    pivot below BASE_PIVOT_MAX_M, the containment priors' typical content height above BASE_LIFT_MIN_M). For
+    those, the height ALFRED's images show for this class and horizon (alfred/landing.py, fitted on train's
+    put-then-pickup cases, data/landing_heights.json: a fridge at horizons 30 and 60); without such evidence the
+    class's typical content height, moved into the agent's view at `distance` (THOR puts an object where the
+    agent sees the receptacle) and kept within the class's content range (docs/evaluation.md, "Where a put
+    object lands")."""
+    prior = shipped_priors().get(rec_type)
+    if prior is None or pivot_y >= BASE_PIVOT_MAX_M or prior.dy_typical <= BASE_LIFT_MIN_M:
+        return pivot_y
+    fitted = shipped_landing_heights().get((rec_type, horizon))
+    if fitted is not None:
+        return pivot_y + fitted
+    half_fov = FOV_DEG / 2 - VIEW_MARGIN_DEG
+    top = camera_y - distance * math.tan(math.radians(horizon - half_fov))
+    lowest = horizon + half_fov
+    bottom = camera_y - distance * math.tan(math.radians(lowest)) if lowest < 90 else -math.inf
+    y = min(max(pivot_y + prior.dy_typical, bottom), top)
+    return min(max(y, pivot_y + prior.dy_lo), pivot_y + prior.dy_hi)
 
 
 def _switch(w: World, o: WorldObject, reach: ReachRule, able: str, flag: str, value: bool,
