@@ -45,8 +45,8 @@ def test_put_into_incompatible_receptacle_fails():
 def test_a_put_object_rests_where_alfreds_images_show_it():
     """A fridge's position is its base (objectId y = 0.00): the apple put in it from horizon 30 rests at the
     height the shipped table fitted for a fridge at that horizon (read here from the JSON file), in the agent's
-    view; at the pivot's height (the old rule) it would lie out of that view. A raised pivot (the microwave's)
-    is where contents rest and is kept."""
+    view; at the pivot's height (the old rule) it would lie out of that view. A microwave's raised pivot gets its
+    own fitted offset; a counter, with no evidence, keeps its pivot's height."""
     import json
 
     from alfredmat.alfred.landing import LANDING_FILE
@@ -56,14 +56,18 @@ def test_a_put_object_rests_where_alfreds_images_show_it():
     interact(w, "PickupObject", apple)
     interact(w, "OpenObject", fridge)
     assert w.pose.horizon == 30 and interact(w, "PutObject", fridge) is None
-    fitted = json.loads(LANDING_FILE.read_text())["heights"]["Fridge"]["30"]["dy"]
+    heights = json.loads(LANDING_FILE.read_text())["heights"]
+    fitted = heights["floor"]["Fridge"]["30"]["dy"]
     assert fitted > 0.5 and w.objects[apple].position[1] == pytest.approx(0.0 + fitted)
     x, y, z = w.objects[apple].position
     assert w.camera().in_view(np.array([[x, y, z], [x, 0.0, z]])).tolist() == [True, False]
     interact(w, "PickupObject", oid(w, "Knife"))
     interact(w, "OpenObject", oid(w, "Microwave"))
-    assert interact(w, "PutObject", oid(w, "Microwave")) is None
-    assert w.objects[oid(w, "Knife")].position[1] == 0.9
+    assert interact(w, "PutObject", oid(w, "Microwave")) is None  # a raised pivot: its own fitted offset
+    assert w.objects[oid(w, "Knife")].position[1] == pytest.approx(0.9 + heights["raised"]["Microwave"]["30"]["dy"])
+    interact(w, "PickupObject", oid(w, "Knife"))
+    assert interact(w, "PutObject", oid(w, "CounterTop")) is None  # no evidence, not a floor pivot: the pivot
+    assert w.objects[oid(w, "Knife")].position[1] == w.objects[oid(w, "CounterTop")].position[1]
 
 
 @pytest.mark.parametrize("horizon", [-30, -15, 0, 15, 45])
@@ -76,7 +80,7 @@ def test_without_evidence_a_put_object_rests_in_view_within_the_content_range(ho
     from alfredmat.alfred.containment import PRIORS_FILE
     from alfredmat.alfred.landing import LANDING_FILE
 
-    assert str(horizon) not in json.loads(LANDING_FILE.read_text())["heights"]["Fridge"]
+    assert str(horizon) not in json.loads(LANDING_FILE.read_text())["heights"]["floor"]["Fridge"]
     prior = json.loads(PRIORS_FILE.read_text())["Fridge"]
     w = tiny_world()
     apple, fridge = oid(w, "Apple"), oid(w, "Fridge")

@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 from alfredmat.alfred.containment import shipped_priors
 from alfredmat.alfred.geometry import FOV_DEG, Pose
-from alfredmat.alfred.landing import shipped_landing_heights
+from alfredmat.alfred.landing import pivot_kind, shipped_landing_heights
 from alfredmat.alfred.vocab import KNIVES, accepts
 from alfredmat.sim.reach import reach_failure
 from alfredmat.sim.state import Vec3, World, WorldObject
@@ -95,8 +95,7 @@ def _put(w: World, r: WorldObject, reach: ReachRule) -> str | None:
     return None
 
 
-BASE_PIVOT_MAX_M = 0.3  # a receptacle whose pivot is this low stands on the floor: its pivot is its base
-BASE_LIFT_MIN_M = 0.3  # ... and contents resting this far above such a pivot mean it is not its surface
+BASE_LIFT_MIN_M = 0.3  # contents resting this far above a floor pivot mean the pivot is not the class's surface
 VIEW_MARGIN_DEG = 5.0  # a height without evidence is kept this far inside the top and bottom of the view
 
 
@@ -111,21 +110,22 @@ def _landing(w: World, r: WorldObject) -> Vec3:
 
 
 def landing_height(rec_type: str, pivot_y: float, horizon: int, camera_y: float, distance: float) -> float:
-    """The height a put object rests at. A receptacle's pivot is where its contents rest (counters, microwaves,
-    sinks, shelves, every receptacle of the generated mini-ALFRED) unless the receptacle stands on the floor
-    with its pivot at its base and its contents well above it (fridges, tables, desks, dressers, beds, sofas:
-    pivot below BASE_PIVOT_MAX_M, the containment priors' typical content height above BASE_LIFT_MIN_M). For
-    those, the height ALFRED's images show for this class and horizon (alfred/landing.py, fitted on train's
-    put-then-pickup cases, data/landing_heights.json: a fridge at horizons 30 and 60); without such evidence the
-    class's typical content height, moved into the agent's view at `distance` (THOR puts an object where the
-    agent sees the receptacle) and kept within the class's content range (docs/evaluation.md, "Where a put
-    object lands")."""
-    prior = shipped_priors().get(rec_type)
-    if prior is None or pivot_y >= BASE_PIVOT_MAX_M or prior.dy_typical <= BASE_LIFT_MIN_M:
-        return pivot_y
-    fitted = shipped_landing_heights().get((rec_type, horizon))
+    """The height a put object rests at: its receptacle's pivot plus the offset ALFRED's images show for the
+    class, the pivot's kind and the agent's horizon where train has the evidence (alfred/landing.py,
+    data/landing_heights.json: fridges, microwaves, sink basins). Without it, a receptacle whose pivot is on
+    the floor and whose contents typically rest well above it (the containment priors' `dy_typical` above
+    BASE_LIFT_MIN_M: tables, desks, dressers, beds, sofas) holds it at that typical height, moved into the
+    agent's view at `distance` (THOR puts an object where the agent sees the receptacle) and kept within the
+    class's content range; any other receptacle at its pivot's height, which for counters, shelves and the
+    receptacles of the generated mini-ALFRED is where contents rest (docs/evaluation.md, "Where a put object
+    lands")."""
+    kind = pivot_kind(pivot_y)
+    fitted = shipped_landing_heights().get((kind, rec_type, horizon))
     if fitted is not None:
         return pivot_y + fitted
+    prior = shipped_priors().get(rec_type)
+    if kind != "floor" or prior is None or prior.dy_typical <= BASE_LIFT_MIN_M:
+        return pivot_y
     half_fov = FOV_DEG / 2 - VIEW_MARGIN_DEG
     top = camera_y - distance * math.tan(math.radians(horizon - half_fov))
     lowest = horizon + half_fov
