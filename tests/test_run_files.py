@@ -244,6 +244,7 @@ RAW_JSON_READERS = {
     "alfredmat/util/lock.py": "an output directory's lock file",
     "alfredmat/sim/reach.py": "the reach allowances shipped with the package",
     "alfredmat/alfred/containment.py": "the containment priors shipped with the package",
+    "alfredmat/alfred/landing.py": "the landing heights shipped with the package",
     "alfredmat/alfred/synonyms.py": "ALFRED's traj_data.json and the class list",
     "alfredmat/alfred/inventory.py": "the static-object inventory (its own reader, `Inventory.load`)",
     "alfredmat/evaluate/inputs.py": "ALFRED's layouts (gen/layouts/FloorPlanN-openable.json)",
