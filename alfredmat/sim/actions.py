@@ -116,9 +116,9 @@ def landing_height(rec_type: str, pivot_y: float, horizon: int, camera_y: float,
     the floor and whose contents typically rest well above it (the containment priors' `dy_typical` above
     BASE_LIFT_MIN_M: tables, desks, dressers, beds, sofas) holds it at that typical height, moved into the
     agent's view at `distance` (THOR puts an object where the agent sees the receptacle) and kept within the
-    class's content range; any other receptacle at its pivot's height, which for counters, shelves and the
-    receptacles of the generated mini-ALFRED is where contents rest (docs/evaluation.md, "Where a put object
-    lands")."""
+    class's content range; any other receptacle at its pivot's height, which for counters and shelves is where
+    contents rest (the generated mini-ALFRED's microwaves and sink basins take the fitted offsets too, its other
+    receptacles their pivots; docs/evaluation.md, "Where a put object lands")."""
     kind = pivot_kind(pivot_y)
     fitted = shipped_landing_heights().get((kind, rec_type, horizon))
     if fitted is not None:
