@@ -1,7 +1,7 @@
 """Where the world rests a put object, against where THOR drew it (the real valid splits).
 
 The landing heights are fitted on train (tools/fit_landing_heights.py); valid is out of sample. For every
-object the expert puts on a floor-standing receptacle and picks up again from the same pose, the world's
+object the expert puts on a receptacle and picks up again from the same pose, the world's
 position of the object, projected into the agent's camera at the pickup, is compared with the pickup's
 interaction mask (THOR's own segmentation of the object). The projection (Camera.project) is not the
 height rule's arithmetic, and the mask is ALFRED's data."""

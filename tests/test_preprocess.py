@@ -190,13 +190,19 @@ def test_damaged_trajectories_are_rejected_one_by_one(alfred_root, tmp_path):
     assert strict.returncode == 1 and strict.stderr.strip().splitlines()[-1].startswith("Error:")
 
 
-def test_truncated_shard_is_redone(alfred_root, tmp_path):
+def _preprocessed_in_chunks(alfred_root, tmp_path: Path) -> tuple[PreprocessConfig, Path, dict[str, bytes]]:
+    """Six valid_unseen trajectories preprocessed in chunks of two: the config, the split directory and its
+    shards' bytes, for the resume tests to damage and rerun."""
     root, _ = _mini_root(Path(alfred_root), tmp_path / "root", n=6)
     cfg = PreprocessConfig(str(root), str(tmp_path / "out"), ("valid_unseen",), workers=1, chunk_size=2,
                            show_progress=False)
     run(cfg)
     d = tmp_path / "out" / "valid_unseen"
-    before = {p.name: p.read_bytes() for p in d.glob("*.parquet")}
+    return cfg, d, {p.name: p.read_bytes() for p in d.glob("*.parquet")}
+
+
+def test_truncated_shard_is_redone(alfred_root, tmp_path):
+    cfg, d, before = _preprocessed_in_chunks(alfred_root, tmp_path)
     victim = d / "subgoals-00001.parquet"
     victim.write_bytes(victim.read_bytes()[:100])
     run(cfg)
@@ -206,12 +212,7 @@ def test_truncated_shard_is_redone(alfred_root, tmp_path):
 def test_a_chunk_of_an_older_world_is_redone(alfred_root, tmp_path):
     """A rerun keeps finished chunks only if they were replayed under this world's rules: a chunk whose record
     has no world version (made before the rules were numbered) is replayed again, though its shards read."""
-    root, _ = _mini_root(Path(alfred_root), tmp_path / "root", n=6)
-    cfg = PreprocessConfig(str(root), str(tmp_path / "out"), ("valid_unseen",), workers=1, chunk_size=2,
-                           show_progress=False)
-    run(cfg)
-    d = tmp_path / "out" / "valid_unseen"
-    before = {p.name: p.read_bytes() for p in d.glob("*.parquet")}
+    cfg, d, before = _preprocessed_in_chunks(alfred_root, tmp_path)
     record = d / ".chunks" / "chunk-00000.json"
     older = json.loads(record.read_text())
     assert older.pop("world_version") == WORLD_VERSION

@@ -5,10 +5,9 @@
 Replays every expert demo of the split in the symbolic world and, for each object put on a receptacle and
 later picked up again from the same pose, takes the height THOR drew it at (alfred.landing.implied_height: the
 pickup mask's centroid ray at the landing's horizontal distance) relative to the receptacle's pivot; fits the
-per-(pivot kind, class, horizon) medians with
-alfred.landing.fit_landing_heights and overwrites the shipped table. The heights the world assigns do not
-enter the evidence (only the landing's horizontal position does). A maintenance script: the library only
-reads the table.
+per-(pivot kind, class, horizon) medians with alfred.landing.fit_landing_heights and overwrites the shipped
+table. The heights the world assigns do not enter the evidence (only the landing's horizontal position does).
+A maintenance script: the library only reads the table.
 """
 
 from __future__ import annotations
