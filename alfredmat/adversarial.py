@@ -46,7 +46,7 @@ from alfredmat.adversarial_config import (  # noqa: F401 (re-exported: the setti
 from alfredmat.condition import MODALITIES, parse_perturb  # noqa: F401 (parse_perturb re-exported)
 from alfredmat.defaults import DEFAULT_EPSILON_RATIO  # noqa: F401 (re-exported)
 from alfredmat.model.data import Batch
-from alfredmat.model.subgoal import Outputs, SubgoalModel, episode_mean, task_loss
+from alfredmat.model.subgoal import Outputs, SubgoalModel, episode_mean, labelled_mask_rows, task_loss
 
 Deltas = dict[str, torch.Tensor]
 
@@ -328,20 +328,28 @@ def _with_deltas(emb: Deltas, deltas: Deltas) -> Deltas:
     return {k: v + deltas[k] if k in deltas else v for k, v in emb.items()}
 
 
-def run_heads(model: SubgoalModel, emb: Deltas, batch: Batch, deltas: Deltas | None = None) -> Outputs:
+def run_heads(model: SubgoalModel, emb: Deltas, batch: Batch, deltas: Deltas | None = None,
+              mask_rows: torch.Tensor | None = None) -> Outputs:
     """The heads on φ (+ δ), in fp32 whatever the surrounding autocast."""
     with _fp32(batch):
-        return model.heads(_with_deltas({k: v.float() for k, v in emb.items()}, deltas or {}), batch)
+        return model.heads(_with_deltas({k: v.float() for k, v in emb.items()}, deltas or {}), batch, mask_rows)
+
+
+def _mask_rows(batch: Batch, cfg: AdversarialConfig) -> torch.Tensor | None:
+    """The rows the mask head must run on: the labelled ones (`labelled_mask_rows`), except for
+    `reference`, whose KL also compares the mask logits of unlabelled steps (the public code's)."""
+    return None if cfg.optimizer == "reference" else labelled_mask_rows(batch)
 
 
 def _fused_step(model: SubgoalModel, batch: Batch, cfg: AdversarialConfig, amp: torch.dtype | None) -> StepResult:
     """Encoders once; heads per pass on detached encoder outputs; one backward through the encoders."""
+    rows = _mask_rows(batch, cfg)
     with _autocast(batch, amp):
-        enc = model.encode(batch)
+        enc = model.encode(batch, rows)
     leaves = {k: v.detach().float().requires_grad_(True) for k, v in enc.items()}
 
     def forward(deltas: Deltas) -> tuple[Outputs, Deltas]:
-        return run_heads(model, leaves, batch, deltas), leaves
+        return run_heads(model, leaves, batch, deltas, rows), leaves
 
     if cfg.optimizer == "reference":
         result = _reference_passes(forward, batch, cfg, model.cfg.hidden)
@@ -355,10 +363,12 @@ def _fused_step(model: SubgoalModel, batch: Batch, cfg: AdversarialConfig, amp: 
 
 def _naive_step(model: SubgoalModel, batch: Batch, cfg: AdversarialConfig, amp: torch.dtype | None) -> StepResult:
     """The whole model, language model included, re-run for every pass (the reference's cost)."""
+    rows = _mask_rows(batch, cfg)
+
     def forward(deltas: Deltas) -> tuple[Outputs, Deltas]:
         with _autocast(batch, amp):
-            emb = model.encode(batch)
-        return run_heads(model, emb, batch, deltas), emb
+            emb = model.encode(batch, rows)
+        return run_heads(model, emb, batch, deltas, rows), emb
 
     if cfg.optimizer == "reference":
         return _reference_passes(forward, batch, cfg, model.cfg.hidden)
@@ -368,10 +378,12 @@ def _naive_step(model: SubgoalModel, batch: Batch, cfg: AdversarialConfig, amp: 
 
 
 def clean_step(model: SubgoalModel, batch: Batch, amp: torch.dtype | None = None) -> StepResult:
-    """HLSM baseline: task loss, one backward (the heads in fp32, as in the adversarial passes)."""
+    """HLSM baseline: task loss, one backward (the heads in fp32, as in the adversarial passes); the mask
+    head on the labelled rows only."""
+    rows = labelled_mask_rows(batch)
     with _autocast(batch, amp):
-        emb = model.encode(batch)
-    out = run_heads(model, emb, batch)
+        emb = model.encode(batch, rows)
+    out = run_heads(model, emb, batch, mask_rows=rows)
     terms = task_loss(out, batch)
     terms.total.backward()
     return _result(out, terms, batch, terms.total.item(), [], [], dict(ZERO_RATIOS), [])

@@ -238,3 +238,41 @@ def test_rdrop_is_dropout_consistency_without_an_adversary(model_and_batch) -> N
     res = adversarial_step(model, batch, AdversarialConfig(optimizer="rdrop", alpha=2))  # eval: no dropout
     model.zero_grad(set_to_none=True)
     assert res.kl == pytest.approx(0.0, abs=1e-10)
+
+
+@pytest.mark.parametrize("kw", [{"perturb": ()}, {"optimizer": "mat", "alpha": 3, "epsilon_ratio": 0.1},
+                                {"optimizer": "rdrop", "alpha": 2}, {"optimizer": "mat", "impl": "naive", "alpha": 2}],
+                         ids=["hlsm", "mat", "rdrop", "mat-naive"])
+def test_mask_head_on_labelled_rows_only_gives_the_gradients_of_all_rows(model_and_batch, monkeypatch, kw) -> None:
+    """Training runs the LingUNet on the steps with a mask label only (not on Stop): the same loss and
+    gradients as running it on every step, whose unlabelled rows the mask CE and KL multiply by 0."""
+    import alfredmat.adversarial as adversarial
+
+    model, batch = model_and_batch
+    labelled = int(batch.has_mask.sum())
+    assert 0 < labelled < len(batch.has_mask)
+    decoded, decode = [], model.mask.decode
+
+    def counting_decode(feats, phi_l):
+        decoded.append(phi_l.shape[0])
+        return decode(feats, phi_l)
+    monkeypatch.setattr(model.mask, "decode", counting_decode)
+    cfg = AdversarialConfig(**kw)
+    subset, loss_subset = _grads(model, batch, cfg)
+    assert decoded and set(decoded) == {labelled}
+    monkeypatch.setattr(adversarial, "labelled_mask_rows", lambda b: None)  # every row, as before issue 25
+    decoded.clear()
+    every, loss_every = _grads(model, batch, cfg)
+    assert set(decoded) == {len(batch.has_mask)}
+    assert every.norm() > 0
+    assert ((subset - every).norm() / every.norm()).item() <= 1e-5
+    assert loss_subset == pytest.approx(loss_every, rel=1e-6)
+
+
+def test_reference_runs_the_mask_head_on_every_row(model_and_batch, monkeypatch) -> None:
+    """The public code's KL compares mask logits at unlabelled steps too, so `reference` keeps them."""
+    model, batch = model_and_batch
+    decoded, decode = [], model.mask.decode
+    monkeypatch.setattr(model.mask, "decode", lambda feats, phi_l: decoded.append(phi_l.shape[0]) or decode(feats, phi_l))
+    _grads(model, batch, AdversarialConfig(optimizer="reference", alpha=2))
+    assert set(decoded) == {len(batch.has_mask)}

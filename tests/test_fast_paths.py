@@ -106,12 +106,13 @@ def test_predictor_single_mask_pass_equals_the_full_model_twice(synth_run, tiny_
     assert checked >= 6
 
 
-def _inline_encode(self, batch):
-    """SubgoalModel.encode as it was before issue 25 (no encode_vectors)."""
+def _inline_encode(self, batch, mask_rows=None):
+    """SubgoalModel.encode as it was before issue 25 (no encode_vectors), on the same BEV rows."""
     phi_l = self.language(batch.input_ids, batch.attention_mask, batch.texts)
     hist = self.history(batch.hist_types, batch.hist_args)
     emb = {"l": phi_l[batch.episode_of], "g": hist[batch.episode_of, batch.step_of], "s": self.state(batch.state)}
-    emb.update({f"bev{i}": f for i, f in enumerate(self.mask.features(batch.bev))})
+    bev = batch.bev if mask_rows is None else batch.bev[mask_rows]
+    emb.update({f"bev{i}": f for i, f in enumerate(self.mask.features(bev))})
     return emb
 
 

@@ -49,11 +49,14 @@ def synthetic_batch(cfg: BenchTrainConfig, episodes: int = 1, steps: int | None 
     for _ in range(episodes):
         target = np.zeros((t, NUM_CELLS), dtype=np.float32)
         target[np.arange(t), rng.integers(0, NUM_CELLS, size=t)] = 1.0
+        has_mask = np.ones(t, dtype=np.float32)
+        if t > 1:  # the last subgoal of an ALFRED demo is Stop, which has no mask label
+            target[-1], has_mask[-1] = 0.0, 0.0
         samples.append(EpisodeSample(
             text="bench", types=rng.integers(0, NUM_TYPES, size=t), args=rng.integers(1, NUM_CLASSES, size=t),
             state=(rng.random((t, 2 * NUM_CLASSES)) < 0.1).astype(np.float32),
             bev=rng.random((t, NUM_BEV_CHANNELS, NUM_CELLS)) < 0.05, mask_target=target,
-            has_mask=np.ones(t, dtype=np.float32)))
+            has_mask=has_mask))
     return Collator(_IdsTokenizer(tokens or cfg.tokens, vocab, rng))(samples)
 
 

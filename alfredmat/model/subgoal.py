@@ -17,6 +17,7 @@ from torch import nn
 from alfredmat.model.config import ModelConfig
 from alfredmat.model.data import Batch
 from alfredmat.model.encoders import HistoryEncoder, StateEncoder
+from alfredmat.model.features import NUM_CELLS
 from alfredmat.model.heads import ActionPredictor, LingUNet
 from alfredmat.model.language import LanguageEncoder
 
@@ -59,6 +60,14 @@ def episode_mean(values: torch.Tensor, batch: Batch) -> torch.Tensor:
     sums = torch.zeros(e, dtype=values.dtype, device=values.device).index_add_(0, batch.episode_of, values)
     counts = torch.bincount(batch.episode_of, minlength=e).to(values.dtype)
     return sums / counts
+
+
+def labelled_mask_rows(batch: Batch) -> torch.Tensor:
+    """Indices of the steps with a mask label (every step but Stop in ALFRED's demos, ~85 %).
+
+    The mask CE and the paper's mask KL are zero at the other steps whatever their logits, so training
+    runs the LingUNet, its most expensive part, on these rows only (docs/training.md, "Speed on the CPU")."""
+    return batch.has_mask.nonzero().squeeze(1)
 
 
 def step_losses(out: Outputs, batch: Batch) -> dict[str, torch.Tensor]:
@@ -109,17 +118,27 @@ class SubgoalModel(nn.Module):
         return {"l": phi_l[batch.episode_of], "g": hist[batch.episode_of, batch.step_of],
                 "s": self.state(batch.state)}
 
-    def encode(self, batch: Batch) -> dict[str, torch.Tensor]:
-        """φ_l, φ_g, φ_s as (N, hidden) rows keyed by modality letter, and the BEV features `bev0..2`."""
+    def encode(self, batch: Batch, mask_rows: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """φ_l, φ_g, φ_s as (N, hidden) rows keyed by modality letter, and the BEV features `bev0..2`
+        (of the rows `mask_rows` only, when given: see `labelled_mask_rows`)."""
         emb = self.encode_vectors(batch)
-        emb.update({f"bev{i}": f for i, f in enumerate(self.mask.features(batch.bev))})
+        bev = batch.bev if mask_rows is None else batch.bev[mask_rows]
+        emb.update({f"bev{i}": f for i, f in enumerate(self.mask.features(bev))})
         return emb
 
-    def heads(self, emb: dict[str, torch.Tensor], batch: Batch) -> Outputs:
-        """Logits from (possibly perturbed) embeddings; φ_l is also the LingUNet's language context."""
+    def heads(self, emb: dict[str, torch.Tensor], batch: Batch, mask_rows: torch.Tensor | None = None) -> Outputs:
+        """Logits from (possibly perturbed) embeddings; φ_l is also the LingUNet's language context.
+
+        With `mask_rows` (the rows `encode` computed BEV features for), the mask head runs on those rows
+        only and every other row's mask logits are 0."""
         type_logits, arg_logits = self.action(emb["s"], emb["l"], emb["g"])
         feats = [emb[f"bev{i}"] for i in range(len(self.mask.down))]
-        return Outputs(type_logits, arg_logits, self.mask.decode(feats, emb["l"]))
+        if mask_rows is None:
+            return Outputs(type_logits, arg_logits, self.mask.decode(feats, emb["l"]))
+        masks = type_logits.new_zeros(type_logits.shape[0], NUM_CELLS)
+        if mask_rows.numel():
+            masks = masks.index_copy(0, mask_rows, self.mask.decode(feats, emb["l"][mask_rows]))
+        return Outputs(type_logits, arg_logits, masks)
 
     def forward(self, batch: Batch, deltas: dict[str, torch.Tensor] | None = None) -> Outputs:
         """Full model; `deltas` (modality → (N, hidden)) are added to the embeddings first."""
