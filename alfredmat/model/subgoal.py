@@ -63,7 +63,7 @@ def episode_mean(values: torch.Tensor, batch: Batch) -> torch.Tensor:
 
 
 def labelled_mask_rows(batch: Batch) -> torch.Tensor:
-    """Indices of the steps with a mask label (every step but Stop in ALFRED's demos, ~85 %).
+    """Indices of the steps with a mask label (every step but the final Stop in ALFRED's demos, 86.6 % on train: scripts/unlabelled-steps).
 
     The mask CE and the paper's mask KL are zero at the other steps whatever their logits, so training
     runs the LingUNet, its most expensive part, on these rows only (docs/training.md, "Speed on the CPU")."""
