@@ -241,7 +241,7 @@ def plot_curves(curves: dict[str, list[dict[str, float]]], path: Path) -> None:
     ax_tf.set(xlabel="epoch", ylabel="subgoal-type accuracy", title="teacher-forced")
     for ax in (ax_sr, ax_tf):
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, handlelength=4)  # long enough a handle to show the folds' dash patterns
     fig.tight_layout()
     fig.savefig(path, metadata={"Software": None})
     plt.close(fig)
