@@ -102,6 +102,7 @@ def test_a_stop_request_saves_the_training_step_and_a_rerun_continues(tiny_alfre
     saved = int((cell / "checkpoints" / "last").read_text().strip()[5:])
     assert saved >= 3 and not (cell / "eval").exists()
     assert run_grid(cfg) == {"hlsm-s0": "done"}
+    assert json.loads((cell / "cell.json").read_text())["seconds"] > record["seconds"]  # the total, both tries
     steps = [json.loads(line)["step"] for line in (cell / "metrics.jsonl").read_text().splitlines()]
     assert steps == list(range(1, steps[-1] + 1)) and steps[-1] > saved  # one epoch of the mini-ALFRED
     assert [json.loads(line)["step"] for line in (cell / "starts.jsonl").read_text().splitlines()] == [0, saved]
@@ -137,3 +138,23 @@ def test_default_step_is_the_paper_unit_step_and_epsilon_preset_names_its_ratios
     assert [s.name for s in specs] == ["hlsm-s0"] + [f"mat-lgs-a7-r{r}-s0" for r in ("0.01", "0.03", "0.1", "0.3", "1")]
     train = cell_commands(cfg, specs[2], resume=False)[0]
     assert train[train.index("--epsilon-ratio") + 1] == "0.03"
+
+
+def test_a_cell_evaluated_outside_the_grid_is_recorded_done_with_its_seconds(tmp_path):
+    """A grid stopped during a cell's evaluations, whose evaluations were then run by hand: the rerun keeps the
+    cell (nothing runs) and its cell.json says done, with the seconds the stopped record had."""
+    from alfredmat.grid.cells import eval_results, write_cell_record
+
+    cfg = GridConfig(str(tmp_path / "g"), "no-shards", "no-root", [{"perturb": "none", "alpha": 0, "optimizer": "mat"}],
+                     (0,), 1, TRAIN, EVAL, show_table=False)
+    spec = cfg.specs()[0]
+    cell = tmp_path / "g" / "cells" / spec.name
+    cell.mkdir(parents=True)
+    write_cell_record(cell, "stopped", "stopped by SIGTERM during `alfredmat eval`", 1234.5, spec)
+    for result in eval_results(cfg, spec):
+        result.parent.mkdir(parents=True, exist_ok=True)
+        result.write_text("{}")
+    assert run_grid(cfg) == {spec.name: "done"}
+    record = json.loads((cell / "cell.json").read_text())
+    assert (record["status"], record["error"], record["seconds"], record["cell"]["seed"]) == ("done", "", 1234.5, 0)
+    assert not (tmp_path / "g" / "logs").exists()  # nothing ran

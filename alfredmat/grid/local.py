@@ -39,6 +39,7 @@ from alfredmat.grid.cells import (
     cell_state,
     done_record,
     eval_results,
+    read_cell_record,
     read_grid_record,
     update_grid_status,
     write_cell_record,
@@ -95,7 +96,10 @@ def run_cell(cfg: GridConfig, spec: CellSpec, states: dict[str, str],
     commands = commands or Commands(stop)
     run = cell_dir(cfg.out, spec)
     prior = cell_state(cfg, spec)
+    record = read_cell_record(run)
     if prior == "done":
+        if record.get("status") != "done":  # its evaluations were finished outside the grid: say it is done
+            write_cell_record(run, "done", "", record.get("seconds", 0.0), spec)
         states[spec.name] = "done (kept)"
         return "done"
     if stop.signal is not None:  # the grid is stopping: a cell not begun stays as it is
@@ -108,8 +112,8 @@ def run_cell(cfg: GridConfig, spec: CellSpec, states: dict[str, str],
     cmds = cell_commands(cfg, spec, resume=resume)
     # a cell finished before (say, under fewer perception profiles) is not retrained; finished evaluations stay
     todo = [not trained] + [not r.exists() for r in eval_results(cfg, spec)]
-    # a trained cell's seconds so far (its training, earlier evaluations): cell.json's figure stays the total
-    before = done_before.get("seconds", 0.0) if done_before is not None else 0.0
+    # the cell's seconds so far (training, evaluations, a stopped or failed try): cell.json's figure stays the total
+    before = record.get("seconds", 0.0) if run.exists() else 0.0
     run.mkdir(parents=True, exist_ok=True)
     grid_dir = Path(cfg.out)
     atomic_write_text(grid_dir / "commands" / f"{spec.name}.sh", "\n".join(shlex.join(c) for c in cmds) + "\n")
