@@ -36,6 +36,25 @@ def test_presets_and_commands(tmp_path):
     assert "--alpha" not in cell_commands(cfg, CellSpec(Condition("none", 0, "mat"), 0), resume=True)[0]
 
 
+def test_task_mode_evaluations_get_one_worker_per_thread_of_the_cell(tmp_path, monkeypatch):
+    """Each cell's task-mode evaluations share their episodes out over the cell's threads, one process each;
+    a --workers in the eval args wins; the subgoal mode (one process) gets none."""
+    from alfredmat.grid.cells import eval_workers
+
+    assert eval_workers(1, {}, cores=2) == 2 and eval_workers(2, {}, cores=8) == 4 and eval_workers(3, {}, cores=2) == 1
+    assert eval_workers(1, {"OMP_NUM_THREADS": "3"}, cores=8) == 3
+    monkeypatch.setenv("OMP_NUM_THREADS", "2")
+    cfg = GridConfig(str(tmp_path), "shards", "root", [{"perturb": "none", "alpha": 0, "optimizer": "mat"}], (0,),
+                     eval_subgoals="all")
+    train, *evals = cell_commands(cfg, cfg.specs()[0], resume=False)
+    assert "--workers" not in train
+    assert [e[e.index("--workers") + 1] for e in evals if "--subgoals" not in e] == ["2", "2"]
+    assert sum("--subgoals" in e for e in evals) == 2 and all("--workers" not in e for e in evals if "--subgoals" in e)
+    own = GridConfig(str(tmp_path), "shards", "root", cfg.cells, (0,), eval_args=("--workers", "1"))
+    assert all(e.count("--workers") == 1 and e[e.index("--workers") + 1] == "1"
+               for e in cell_commands(own, own.specs()[0], resume=False)[1:])
+
+
 def test_failing_cell_does_not_stop_the_grid(tiny_alfred, tmp_path):
     cells = [{"perturb": "l,g,s", "alpha": 0, "optimizer": "mat"}, {"perturb": "none", "alpha": 0, "optimizer": "mat"}]
     results = run_grid(_cfg(tmp_path / "g", tiny_alfred, cells))

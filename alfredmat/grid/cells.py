@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import itertools
 import json
+import os
 import shlex
 import tomllib
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict
 from pathlib import Path
 
@@ -148,14 +149,27 @@ def cell_commands(cfg: GridConfig, spec: CellSpec, resume: bool) -> list[list[st
         if c.epsilon_ratio:
             train += ["--epsilon-ratio", f"{c.epsilon_ratio:g}"]
     train += list(cfg.train_args) + (["--resume"] if resume else [])
+    workers = [] if "--workers" in cfg.eval_args else ["--workers", str(eval_workers(cfg.jobs))]
     evals = [["alfredmat", "eval", "--run", run, "--split", s.removeprefix("valid_"), "--alfred-root",
               cfg.alfred_root, *([] if p == "oracle" else ["--perception", p]),
-              *([] if lang == "original" else ["--language", lang]), *cfg.eval_args]
+              *([] if lang == "original" else ["--language", lang]), *workers, *cfg.eval_args]
              for p, lang in eval_profiles(cfg) for s in EVAL_SPLITS]
     if cfg.eval_subgoals is not None:
         evals += [["alfredmat", "eval", "--run", run, "--split", s.removeprefix("valid_"), "--alfred-root",
                    cfg.alfred_root, "--subgoals", cfg.eval_subgoals, *cfg.eval_args] for s in EVAL_SPLITS]
     return [train, *evals]
+
+
+def eval_workers(jobs: int, environ: Mapping[str, str] | None = None, cores: int | None = None) -> int:
+    """Worker processes of a cell's task-mode evaluation: one per thread the cell's commands get (the user's
+    OMP_NUM_THREADS, else the cores shared out between `jobs` cells), one thread each, because one process
+    splitting an episode's batch-of-one forward over two threads waits on the other core (docs/evaluation.md,
+    "Speed"); the records are the one-process run's line for line."""
+    env = os.environ if environ is None else environ
+    if env.get("OMP_NUM_THREADS", "").isdigit():
+        return max(1, int(env["OMP_NUM_THREADS"]))
+    cores = cores or (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+    return max(1, cores // jobs)
 
 
 def eval_profiles(cfg: GridConfig) -> list[tuple[str, str]]:
