@@ -19,6 +19,7 @@ from pathlib import Path
 from alfredmat.alfred.language_profiles import load_language_profile
 from alfredmat.condition import default_impl, parse_perturb
 from alfredmat.evaluate.config import default_out
+from alfredmat.evaluate.parallel import default_workers
 from alfredmat.evaluate.subgoals import RESULTS_FILE as SUBGOAL_RESULTS
 from alfredmat.grid.config import CellSpec, GridCommand, GridConfig
 from alfredmat.util.errors import read_json
@@ -168,8 +169,7 @@ def eval_workers(jobs: int, environ: Mapping[str, str] | None = None, cores: int
     env = os.environ if environ is None else environ
     if env.get("OMP_NUM_THREADS", "").isdigit():
         return max(1, int(env["OMP_NUM_THREADS"]))
-    cores = cores or (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
-    return max(1, cores // jobs)
+    return max(1, (cores or default_workers()) // jobs)
 
 
 def eval_profiles(cfg: GridConfig) -> list[tuple[str, str]]:
@@ -207,12 +207,6 @@ def cell_state(cfg: GridConfig, spec: CellSpec) -> str:
     return "partial" if (run / "config.toml").exists() else "pending"
 
 
-def done_record(run: Path) -> dict | None:
-    """The cell's cell.json when its chain finished once (status done: its training is complete), else None."""
-    data = read_cell_record(run)
-    return data if data.get("status") == "done" else None
-
-
 def write_cell_record(run: Path, status: str, error: str, seconds: float, spec: CellSpec) -> None:
     """RUN/cell.json when the cell's chain ends (status done or failed, the error, its seconds in all, its
     condition and seed), atomically; `read_cell_record` reads it back."""
@@ -245,7 +239,7 @@ def update_grid_status(out: Path, states: dict[str, str]) -> None:
 
 def read_cell_record(run: Path) -> dict:
     """RUN/cell.json, {} before the chain first ended; the one reader of that file (the launchers' `cell_state`
-    and `done_record`). A damaged one is an UnreadableFileError naming it."""
+    and `run_cell`). A damaged one is an UnreadableFileError naming it."""
     path = run / CELL_FILE
     return read_json(path, "delete it and run the grid again: the cell's state is then read from its files") \
         if path.is_file() else {}

@@ -37,7 +37,6 @@ from alfredmat.grid.cells import (
     cell_commands,
     cell_dir,
     cell_state,
-    done_record,
     eval_results,
     read_cell_record,
     read_grid_record,
@@ -105,8 +104,7 @@ def run_cell(cfg: GridConfig, spec: CellSpec, states: dict[str, str],
     if stop.signal is not None:  # the grid is stopping: a cell not begun stays as it is
         return prior
     resume = (run / "checkpoints" / "last").is_file()
-    done_before = done_record(run)
-    trained = done_before is not None
+    trained = record.get("status") == "done"  # its chain finished once: the training is complete
     if not resume and not trained and run.exists():
         shutil.rmtree(run)  # killed before its first checkpoint: nothing to keep, start the cell afresh
     cmds = cell_commands(cfg, spec, resume=resume)
