@@ -119,16 +119,16 @@ def test_the_report_reads_results_through_their_reader(tmp_path: Path) -> None:
 
 def test_a_damaged_cell_record_is_one_line_naming_it(tmp_path: Path) -> None:
     from alfredmat.condition import Condition
-    from alfredmat.grid.cells import done_record, read_cell_record, write_cell_record
+    from alfredmat.grid.cells import read_cell_record, write_cell_record
     from alfredmat.grid.config import CellSpec
 
-    assert read_cell_record(tmp_path) == {} and done_record(tmp_path) is None
+    assert read_cell_record(tmp_path) == {}
     write_cell_record(tmp_path, "done", "", 12.34, CellSpec(Condition("l,g,s", 7, "mat"), 1))
     rec = read_cell_record(tmp_path)
-    assert rec == done_record(tmp_path) and (rec["seconds"], rec["cell"]["seed"]) == (12.3, 1)
+    assert (rec["status"], rec["seconds"], rec["cell"]["seed"]) == ("done", 12.3, 1)
     (tmp_path / "cell.json").write_text('{"status": "do')
     with pytest.raises(UnreadableFileError) as err:
-        done_record(tmp_path)
+        read_cell_record(tmp_path)
     _one_line_naming(err, "cell.json")
 
 
