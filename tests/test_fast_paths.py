@@ -315,3 +315,69 @@ def test_cached_path_to_a_cell_is_the_breadth_first_search() -> None:
                              lambda s, g=goal: s[:2] == g)
         assert found is not None
         assert path_to_cell(cells, start, goal) == (found[0], tuple(found[1]))
+
+
+def _reference_nearest_goal(cells, s0, is_goal, max_states):
+    """The breadth-first search over tuples that the integer search replaced (commit 8777cf0)."""
+    from collections import deque
+
+    dirs = ((0, 1), (1, 0), (0, -1), (-1, 0))
+
+    def neighbours(s):
+        x, z, r = s
+        if (x + dirs[r][0], z + dirs[r][1]) in cells:
+            yield "MoveAhead_25", (x + dirs[r][0], z + dirs[r][1], r)
+        yield "RotateLeft_90", (x, z, (r - 1) % 4)
+        yield "RotateRight_90", (x, z, (r + 1) % 4)
+
+    came = {s0: None}
+    todo = deque([s0])
+    while todo and len(came) <= max_states:
+        s = todo.popleft()
+        if is_goal(s):
+            moves, t = [], s
+            while came[t] is not None:
+                t, a = came[t]
+                moves.append(a)
+            return s, moves[::-1]
+        for a, n in neighbours(s):
+            if n not in came:
+                came[n] = (s, a)
+                todo.append(n)
+    return None
+
+
+def test_integer_search_finds_what_the_tuple_search_finds() -> None:
+    """Random floor plans with holes, starts on and off the plan (the subgoal mode's hand-over cells),
+    goals by cell and by an arbitrary predicate, and discovery limits that bind: the same state and moves."""
+    import random
+
+    from alfredmat.alfred.geometry import Pose
+    from alfredmat.sim.navigation import nearest_goal, path_to_cell
+
+    rng = random.Random(7)
+    checked = limited = off_plan = 0
+    for _ in range(60):
+        w, h = rng.randint(3, 14), rng.randint(3, 14)
+        cells = frozenset((i, j) for i in range(w) for j in range(h) if rng.random() > 0.25)
+        if not cells:
+            continue
+        plan = sorted(cells)
+        for _ in range(8):
+            if rng.random() < 0.2:
+                start = (w + 1, rng.randrange(h), rng.randrange(4))  # off the plan
+                off_plan += 1
+            else:
+                start = (*rng.choice(plan), rng.randrange(4))
+            pose = Pose(start[0] * 0.25, start[1] * 0.25, start[2] * 90, 30)
+            goals = set(rng.sample(plan, min(3, len(plan))))
+            pick = lambda s, g=frozenset(goals): s[:2] in g and s[2] != 1
+            for limit in (20000, rng.randint(1, 40)):
+                ref = _reference_nearest_goal(cells, start, pick, limit)
+                assert nearest_goal(cells, pose, pick, limit) == ref
+                limited += ref is None and limit < 40
+                checked += 1
+            cell = rng.choice(plan)
+            ref = _reference_nearest_goal(cells, start, lambda s, c=cell: s[:2] == c, 20000)
+            assert path_to_cell(cells, start, cell) == (None if ref is None else (ref[0], tuple(ref[1])))
+    assert checked > 500 and limited > 10 and off_plan > 30  # the cases that matter were exercised
