@@ -11,7 +11,6 @@ import heapq
 import math
 from collections import deque
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
 from functools import lru_cache
 
 from alfredmat.alfred.geometry import Pose
@@ -85,67 +84,21 @@ def _unwind(came: dict, s: State) -> list[str]:
     return out[::-1]
 
 
-@dataclass(frozen=True)
-class _Lattice:
-    """A floor plan's states as integers, 4 · (its cell's index) + quarter turn, and the state that
-    MoveAhead_25 leads to (−1 where the cell ahead is not on the plan): the breadth-first search runs on
-    these rather than on tuples, dicts and a generator per state. `extra` is a start cell off the plan (the
-    subgoal mode hands over on the expert's own cells): its states exist, but no move leads into it, as in
-    `_neighbours`."""
-
-    states: tuple[State, ...]
-    ahead: tuple[int, ...]
-    index: dict[Cell, int]
-
-
-@lru_cache(maxsize=256)
-def _lattice(cells: frozenset[Cell], extra: Cell | None) -> _Lattice:
-    order = sorted(cells) + ([extra] if extra is not None else [])
-    index = {c: k for k, c in enumerate(order)}
-    states, ahead = [], []
-    for x, z in order:
-        for r, (dx, dz) in enumerate(_DIRS):
-            states.append((x, z, r))
-            nxt = (x + dx, z + dz)
-            ahead.append(4 * index[nxt] + r if nxt in cells else -1)
-    return _Lattice(tuple(states), tuple(ahead), index)
-
-
-_ACTIONS = ("MoveAhead_25", "RotateLeft_90", "RotateRight_90")  # in _neighbours' order
-
-
-def _search(cells: frozenset[Cell], s0: State, goal_test: Callable[[_Lattice], Callable[[int], bool]],
-            max_states: int) -> tuple[State, list[str]] | None:
-    """Breadth-first search from s0 over integer states in `_neighbours`' order, so that it finds the
-    state and moves a search over tuples finds; stops once more than `max_states` states are discovered.
-    `goal_test(lattice)` gives the test of an integer state."""
-    lat = _lattice(cells, None if s0[:2] in cells else s0[:2])
-    is_goal = goal_test(lat)
-    start = 4 * lat.index[s0[:2]] + s0[2]
-    parent, how = [-2] * len(lat.states), bytearray(len(lat.states))
-    parent[start] = -1
-    todo, discovered, ahead = deque([start]), 1, lat.ahead
-    while todo and discovered <= max_states:
-        s = todo.popleft()
-        if is_goal(s):
-            goal, moves = lat.states[s], []
-            while parent[s] >= 0:
-                moves.append(_ACTIONS[how[s]])
-                s = parent[s]
-            return goal, moves[::-1]
-        base, r = s & ~3, s & 3
-        for nxt, action in ((ahead[s], 0), (base | ((r - 1) & 3), 1), (base | ((r + 1) & 3), 2)):
-            if nxt >= 0 and parent[nxt] == -2:
-                parent[nxt], how[nxt] = s, action
-                discovered += 1
-                todo.append(nxt)
-    return None
-
-
 def nearest_goal(cells: frozenset[Cell], start: Pose, is_goal: Callable[[State], bool],
                  max_states: int = 20000) -> tuple[State, list[str]] | None:
     """Breadth-first search for the closest state satisfying `is_goal`: (state, moves) or None."""
-    return _search(cells, state_of(start), lambda lat: lambda s: is_goal(lat.states[s]), max_states)
+    s0 = state_of(start)
+    came: dict[State, tuple[State, str] | None] = {s0: None}
+    todo = deque([s0])
+    while todo and len(came) <= max_states:
+        s = todo.popleft()
+        if is_goal(s):
+            return s, _unwind(came, s)
+        for action, n in _neighbours(cells, s):
+            if n not in came:
+                came[n] = (s, action)
+                todo.append(n)
+    return None
 
 
 @lru_cache(maxsize=65536)
@@ -153,11 +106,7 @@ def path_to_cell(cells: frozenset[Cell], start: State, cell: Cell) -> tuple[Stat
     """nearest_goal from a lattice state to a cell (any heading), kept: exploration walks to the same
     waypoints from the same states again and again (every annotation of a trial starts at one pose); the
     search reads no horizon."""
-    def at_cell(lat: _Lattice) -> Callable[[int], bool]:
-        target = lat.index.get(cell, -1)
-        return lambda s: s >> 2 == target
-
-    found = _search(cells, start, at_cell, 20000)
+    found = nearest_goal(cells, pose_of(start, 0), lambda s: s[:2] == cell)
     return None if found is None else (found[0], tuple(found[1]))
 
 
@@ -168,13 +117,11 @@ def horizon_towards(pose: Pose, camera_height: float, position: tuple[float, flo
     return min(HORIZONS, key=lambda h: abs(h - down))
 
 
-@lru_cache(maxsize=4096)
-def exploration_waypoints(cells: frozenset[Cell], start: Cell, k: int) -> tuple[Cell, ...]:
-    """Up to k cells that spread over the reachable area (greedy farthest-point order from `start`); kept,
-    as every annotation of a trial explores from the same cells."""
+def exploration_waypoints(cells: frozenset[Cell], start: Cell, k: int) -> list[Cell]:
+    """Up to k cells that spread over the reachable area (greedy farthest-point order from `start`)."""
     pool = sorted(cells)
     if not pool:
-        return ()
+        return []
     best = {c: abs(c[0] - start[0]) + abs(c[1] - start[1]) for c in pool}
     out: list[Cell] = []
     for _ in range(min(k, len(pool))):
@@ -184,4 +131,4 @@ def exploration_waypoints(cells: frozenset[Cell], start: Cell, k: int) -> tuple[
         out.append(far)
         for c in pool:
             best[c] = min(best[c], abs(c[0] - far[0]) + abs(c[1] - far[1]))
-    return tuple(out)
+    return out
