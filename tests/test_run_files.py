@@ -255,3 +255,17 @@ def test_the_raw_json_readers_read_no_run_file() -> None:
     found = {str(f.relative_to(PACKAGE.parent)) for f in sorted(PACKAGE.rglob("*.py"))
              if any(map(_raw_json_read, ast.walk(ast.parse(f.read_text()))))}
     assert found == set(RAW_JSON_READERS)
+
+
+def test_a_resume_on_another_cpu_is_said(tmp_path: Path, monkeypatch) -> None:
+    """starts.jsonl keeps each start's CPU; a resume on a different one returns a warning naming both."""
+    from alfredmat.train import rundir
+    from alfredmat.util.jsonl import read_jsonl
+
+    cpus = iter(["EPYC; 2 cores; avx2", "EPYC; 2 cores; avx2", "EPYC; 2 cores; avx2 avx512f"])
+    monkeypatch.setattr(rundir, "record", lambda out=None: {"git_commit": "abc", "cpu": next(cpus)})
+    assert rundir.record_start(tmp_path, 0) is None  # a fresh run
+    assert rundir.record_start(tmp_path, 40) is None  # resumed on the same CPU
+    warning = rundir.record_start(tmp_path, 80)
+    assert warning is not None and "step 80" in warning and "avx512f" in warning and "another CPU" in warning
+    assert [r["cpu"] for r in read_jsonl(tmp_path / "starts.jsonl")][-1].endswith("avx512f")

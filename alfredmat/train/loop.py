@@ -10,6 +10,7 @@ or Ctrl-C stops the run after the step in progress with an interim checkpoint of
 from __future__ import annotations
 
 import contextlib
+import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -243,8 +244,8 @@ def run(cfg: TrainConfig, resume: bool = False) -> dict:
 def train_epochs(cfg: TrainConfig, d: Dist, state: TrainState, ds: EpisodeDataset, run_dir: Path, restored: bool,
                  resume: bool, request: StopRequest) -> str:
     """Train from the state's step until the budget or a stop request; returns what ended it ("budget", "stop")."""
-    if d.main:
-        record_start(run_dir, state.step)
+    if d.main and (warning := record_start(run_dir, state.step)):
+        print(f"alfredmat: {warning}", file=sys.stderr, flush=True)
     if restored and (replayed := replay_language_cache(state, ds, cfg, d)) and d.main:
         print(f"alfredmat: resumed at step {state.step}: the frozen LM's instruction cache refilled from "
               f"the {replayed} batches that first held its instructions", flush=True)

@@ -38,13 +38,20 @@ def write_record(cfg: TrainConfig) -> None:
 STARTS_FILE = "starts.jsonl"
 
 
-def record_start(run_dir: Path, step: int) -> None:
+def record_start(run_dir: Path, step: int) -> str | None:
     """starts.jsonl: one line per invocation of the run (the step it started from, 0 for a fresh run, and the
-    provenance), so that whether and where a run was resumed can be read from its files."""
+    provenance), so that whether and where a run was resumed can be read from its files. Returns a warning
+    when the run resumes on a CPU other than the one of its last start: from there it rounds differently, so
+    it is no longer the run an uninterrupted training would have made (docs/training.md)."""
     path = run_dir / STARTS_FILE
     earlier = read_jsonl(path) if path.is_file() else []
     line = {"step": step, "at": time.strftime("%Y-%m-%dT%H:%M:%S"), **record(run_dir)}
     atomic_write_text(path, "".join(json.dumps(r) + "\n" for r in [*earlier, line]))
+    before = earlier[-1].get("cpu") if earlier else None
+    if before is not None and before != line["cpu"]:
+        return (f"{path}: resumed at step {step} on another CPU ({line['cpu']}; the last start had {before}): "
+                f"the steps from here round differently, so this is not the run an uninterrupted training makes")
+    return None
 
 
 def save_tiny_lm(lm: torch.nn.Module, tokenizer: Any, run_dir: Path) -> None:
