@@ -240,3 +240,4 @@ def test_bench_gives_both_modes_costs(alfred_root: Path) -> None:
     r = bench_subgoal_mode(str(alfred_root), "unseen", every=100, limit=3, subgoals=("PickupObject",))
     assert r["episodes"] == 3 and r["subgoal_evaluations"] >= 3
     assert r["task_s_per_episode"] > 0 and r["subgoal_s_per_episode"] > 0 and r["ratio"] > 0
+    assert " cores" in r["cpu"]  # timings from different CPUs are not comparable: the figure names its machine

@@ -15,6 +15,7 @@ from typing import Any
 from alfredmat.bench.config import BenchEvalConfig
 from alfredmat.evaluate.job import EvalConfig, run
 from alfredmat.evaluate.metrics import headline
+from alfredmat.util.provenance import cpu
 
 
 def bench_eval(alfred_root: str, split: str = "unseen", expert_nav: str = "expert",
@@ -46,7 +47,7 @@ def bench_eval(alfred_root: str, split: str = "unseen", expert_nav: str = "exper
             "expert_nav": expert_nav, "every": every, "workers": workers, "threads": torch.get_num_threads(),
             **first,
             **({"profiles": out} if len(out) > 1 else {}),
-            "machine": platform.machine(), "python": platform.python_version()}
+            "machine": platform.machine(), "cpu": cpu(), "python": platform.python_version()}
 
 
 def run_bench(cfg: BenchEvalConfig) -> dict[str, Any]:

@@ -27,6 +27,7 @@ from alfredmat.model import Batch, Collator, EpisodeSample, ModelConfig, Subgoal
 from alfredmat.model.features import NUM_BEV_CHANNELS, NUM_CELLS, NUM_TYPES
 from alfredmat.train import OptimConfig, make_optimizer
 from alfredmat.util.memory import keep_freed_memory
+from alfredmat.util.provenance import cpu as provenance_cpu
 
 
 class _IdsTokenizer:
@@ -155,4 +156,5 @@ def run(cfg: BenchTrainConfig) -> dict:
             "naive_over_fused": round(med["mat_naive"] / med["mat_fused"], 3),
             "lm_parameters": sum(p.numel() for p in model.lm_parameters()),
             "other_parameters": sum(p.numel() for p in model.other_parameters()),
-            "cpu": run_cpu_configs(cfg), "headline": run_headline(cfg), "load_1min": _load(), "threads": torch.get_num_threads(), "device": "cpu", "config": asdict(cfg)}
+            "cpu": run_cpu_configs(cfg), "headline": run_headline(cfg), "load_1min": _load(), "threads": torch.get_num_threads(), "device": "cpu",
+            "machine": provenance_cpu(), "config": asdict(cfg)}

@@ -37,6 +37,7 @@ from alfredmat.sim.setup import episode_world
 from alfredmat.sim.subgoal_eval import ALFRED_SUBGOALS, ScriptedPolicy, evaluable, evaluate_subgoals, unscorable
 from alfredmat.util.lock import run_lock
 from alfredmat.util.log import get_logger
+from alfredmat.util.provenance import cpu
 
 log = get_logger(__name__)
 
@@ -184,4 +185,4 @@ def bench_subgoal_mode(alfred_root: str, split: str = "unseen", every: int = 1, 
             "episodes": len(episodes), "subgoal_evaluations": evals,
             "task_s_per_episode": round(task_s / n, 4), "subgoal_s_per_episode": round(sub_s / n, 4),
             "subgoal_s_per_evaluation": round(sub_s / max(evals, 1), 4),
-            "ratio": round(sub_s / task_s, 2) if task_s else None}
+            "ratio": round(sub_s / task_s, 2) if task_s else None, "cpu": cpu()}
