@@ -23,6 +23,7 @@ adds little information (they share the scene and the plan) and a failing episod
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from collections.abc import Callable
@@ -126,6 +127,33 @@ def _row(cfg: DemoConfig, root: Path, shards: Path, run_dir: Path, perturb: str)
         _stage(f"eval {run_dir.name} {split}", _stderr, lambda s=split: _evaluate(cfg, root, run_dir, s))
 
 
+def _tenths(metrics: list[dict], key: str) -> tuple[float, float]:
+    """Mean of `key` over the first and the last tenth of the steps (at least one step each)."""
+    n = max(len(metrics) // 10, 1)
+    mean = lambda rows: sum(r[key] for r in rows) / len(rows)
+    return mean(metrics[:n]), mean(metrics[-n:])
+
+
+def learning_table(run_dirs: list[Path]) -> str:
+    """Markdown: each row's training loss and teacher-forced type accuracy over its first and its last tenth
+    of steps (metrics.jsonl), and the trained model's teacher-forced type accuracy on valid_unseen
+    (results.json): whether the models learned, beside the closed-loop table, which at the demo's size is
+    too noisy to say so on its own."""
+    from alfredmat.util.jsonl import read_jsonl
+
+    lines = ["## Learning: the training split's clean task loss and type accuracy, first tenth of the steps → last tenth",
+             "", "| row | steps | clean task loss | type accuracy (train batches) | type accuracy, valid_unseen (teacher-forced) |",
+             "|---|---|---|---|---|"]
+    for run_dir in run_dirs:
+        metrics = read_jsonl(run_dir / "metrics.jsonl")
+        (l0, l1), (a0, a1) = _tenths(metrics, "clean"), _tenths(metrics, "type_acc")
+        results = run_dir / "eval" / "valid_unseen" / "results.json"
+        held_out = json.loads(results.read_text())["teacher_forced"]["type_accuracy"] if results.is_file() else None
+        lines.append(f"| {run_dir.name} | {len(metrics)} | {l0:.2f} → {l1:.2f} | {a0:.3f} → {a1:.3f} | "
+                     + ("—" if held_out is None else f"{held_out:.3f}") + " |")
+    return "\n".join(lines) + "\n"
+
+
 def run(cfg: DemoConfig, log: Callable[[str], None] = print) -> dict:
     """Run every stage; returns the report's files and the headline numbers."""
     import multiprocessing
@@ -160,6 +188,7 @@ def run(cfg: DemoConfig, log: Callable[[str], None] = print) -> dict:
         return rep, write_report(rep, out / "report")
 
     rep, files = _stage("report", log, report)
-    atomic_write_text(out / "DEMO.md", f"# alfredmat demo\n\n{render_markdown(rep)}")
-    return {"files": [str(f) for f in files], "table": render_markdown(rep, settings=False),
+    learned = learning_table(run_dirs)
+    atomic_write_text(out / "DEMO.md", f"# alfredmat demo\n\n{learned}\n{render_markdown(rep)}")
+    return {"files": [str(f) for f in files], "table": learned + "\n" + render_markdown(rep, settings=False),
             "seconds": round(time.perf_counter() - t0, 1)}

@@ -65,3 +65,20 @@ def test_demo_data_asks_held_out_rooms_only_for_trained_targets(tmp_path: Path) 
                        for f in glob.glob(str(tmp_path / "data" / "json_2.1.0" / split / "*" / "*" / "traj_data.json"))}
                for split in ("train", "valid_unseen")}
     assert targets["valid_unseen"] and targets["valid_unseen"] <= targets["train"]
+
+
+def test_learning_table_reads_the_first_and_last_tenth(tmp_path: Path) -> None:
+    """20 logged steps: the first tenth is steps 1-2, the last 19-20; the held-out accuracy is results.json's."""
+    from alfredmat.demo import learning_table
+
+    run = tmp_path / "hlsm"
+    (run / "eval" / "valid_unseen").mkdir(parents=True)
+    (run / "metrics.jsonl").write_text("".join(json.dumps({"step": k, "clean": 10.0 - k / 4, "loss": 99.0,
+                                                           "type_acc": k / 50}) + "\n" for k in range(1, 21)))
+    (run / "eval" / "valid_unseen" / "results.json").write_text(json.dumps({"teacher_forced": {"type_accuracy": 0.5}}))
+    other = tmp_path / "mat-a7"
+    other.mkdir()
+    (other / "metrics.jsonl").write_text(json.dumps({"step": 1, "clean": 3.0, "type_acc": 0.25}) + "\n")
+    rows = learning_table([run, other]).splitlines()
+    assert rows[-2] == "| hlsm | 20 | 9.62 → 5.12 | 0.030 → 0.390 | 0.500 |"  # (9.75+9.5)/2, (5.25+5)/2; 1.5/50, 19.5/50
+    assert rows[-1] == "| mat-a7 | 1 | 3.00 → 3.00 | 0.250 → 0.250 | — |"  # one step is both tenths; not evaluated
