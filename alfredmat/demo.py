@@ -23,7 +23,6 @@ adds little information (they share the scene and the plan) and a failing episod
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from collections.abc import Callable
@@ -139,6 +138,7 @@ def learning_table(run_dirs: list[Path]) -> str:
     of steps (metrics.jsonl), and the trained model's teacher-forced type accuracy on valid_unseen
     (results.json): whether the models learned, beside the closed-loop table, which at the demo's size is
     too noisy to say so on its own."""
+    from alfredmat.evaluate.records import RunDir
     from alfredmat.util.jsonl import read_jsonl
 
     lines = ["## Learning: the training split's clean task loss and type accuracy, first tenth of the steps → last tenth",
@@ -147,8 +147,8 @@ def learning_table(run_dirs: list[Path]) -> str:
     for run_dir in run_dirs:
         metrics = read_jsonl(run_dir / "metrics.jsonl")
         (l0, l1), (a0, a1) = _tenths(metrics, "clean"), _tenths(metrics, "type_acc")
-        results = run_dir / "eval" / "valid_unseen" / "results.json"
-        held_out = json.loads(results.read_text())["teacher_forced"]["type_accuracy"] if results.is_file() else None
+        fold = RunDir(run_dir / "eval" / "valid_unseen")
+        held_out = fold.results()["teacher_forced"]["type_accuracy"] if (fold.path / "results.json").is_file() else None
         lines.append(f"| {run_dir.name} | {len(metrics)} | {l0:.2f} → {l1:.2f} | {a0:.3f} → {a1:.3f} | "
                      + ("—" if held_out is None else f"{held_out:.3f}") + " |")
     return "\n".join(lines) + "\n"
