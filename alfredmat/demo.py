@@ -138,7 +138,7 @@ def learning_table(run_dirs: list[Path]) -> str:
     of steps (metrics.jsonl), and the trained model's teacher-forced type accuracy on valid_unseen
     (results.json): whether the models learned, beside the closed-loop table, which at the demo's size is
     too noisy to say so on its own."""
-    from alfredmat.evaluate.records import RunDir
+    from alfredmat.evaluate.records import RESULTS_FILE, RunDir
     from alfredmat.util.jsonl import read_jsonl
 
     lines = ["## Learning: the training split's clean task loss and type accuracy, first tenth of the steps → last tenth",
@@ -148,7 +148,7 @@ def learning_table(run_dirs: list[Path]) -> str:
         metrics = read_jsonl(run_dir / "metrics.jsonl")
         (l0, l1), (a0, a1) = _tenths(metrics, "clean"), _tenths(metrics, "type_acc")
         fold = RunDir(run_dir / "eval" / "valid_unseen")
-        held_out = fold.results()["teacher_forced"]["type_accuracy"] if (fold.path / "results.json").is_file() else None
+        held_out = fold.results()["teacher_forced"]["type_accuracy"] if (fold.path / RESULTS_FILE).is_file() else None
         lines.append(f"| {run_dir.name} | {len(metrics)} | {l0:.2f} → {l1:.2f} | {a0:.3f} → {a1:.3f} | "
                      + ("—" if held_out is None else f"{held_out:.3f}") + " |")
     return "\n".join(lines) + "\n"
